@@ -7,9 +7,9 @@
 
 use anyhow::{Result, bail};
 use clap::{Args, Parser, Subcommand};
-use csph::parallel::{ParallelOptions, ParallelOutcome, resume, run_parallel_on_rank};
+use csph::parallel::{ParallelOptions, ParallelOutcome, resume_on_rank, run_parallel_on_rank};
 use csph::run::{RunOptions, RunOutcome, run_loaded};
-use csph::scene::{DecompositionSpec, parse_placement};
+use csph::scene::{DecompositionSpec, parse_placement, parse_replace};
 use csph_runtime::emulate::{Emulation, NetworkModel};
 use csph_runtime::{DecompositionConfig, Mode};
 use std::path::{Path, PathBuf};
@@ -55,6 +55,15 @@ struct DecompositionArgs {
     /// Steps recorded in trace.json [200].
     #[arg(long)]
     trace_steps: Option<u64>,
+    /// Re-placing cells on ranks at balancing steps (MPI or emulated ranks): `off`, `on`, or
+    /// a fraction F in [0, 1): move cells when the heaviest rank's compute would fall by at
+    /// least F [0.05].
+    #[arg(long, value_name = "F")]
+    replace: Option<String>,
+    /// What re-placement weighs a cell by: `compute` (its measured compute time) or
+    /// `particles` (its particle count: the moves do not depend on timings) [compute].
+    #[arg(long, value_name = "WEIGHT")]
+    replace_by: Option<String>,
     /// Emulate P ranks in this process (cells placed on them by position; every message
     /// charged a modelled network cost; timings in virtual time). Without --cells: one cell
     /// per rank.
@@ -114,6 +123,16 @@ impl DecompositionArgs {
             checkpoint_every,
             placement,
             trace_steps: self.trace_steps.or(spec.trace_steps).unwrap_or(defaults.trace_steps),
+            replace: match (&self.replace, spec.replace) {
+                (Some(r), _) => parse_replace(r).map_err(|e| anyhow::anyhow!("--replace {e}"))?,
+                (None, Some(r)) => r.threshold(),
+                (None, None) => defaults.replace,
+            },
+            replace_by: match (&self.replace_by, spec.replace_by) {
+                (Some(w), _) => w.parse().map_err(|e| anyhow::anyhow!("--replace-by {e}"))?,
+                (None, Some(w)) => w,
+                (None, None) => defaults.replace_by,
+            },
         }))
     }
 }
@@ -320,9 +339,10 @@ fn real_main() -> Result<()> {
         }
         Command::Bench { args } => csph::bench::run(&args),
         Command::Resume { dir, threads } => {
-            let p = resume(&dir, threads, false)?;
-            print_outcome(&p.outcome, &dir);
-            print_parallel(&p);
+            if let Some(p) = resume_on_rank(&dir, threads, false)? {
+                print_outcome(&p.outcome, &dir);
+                print_parallel(&p);
+            }
             Ok(())
         }
         Command::Check { scene, set } => {

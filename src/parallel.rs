@@ -99,6 +99,13 @@ pub fn run_parallel_on_rank(loaded: &LoadedScene, opts: &ParallelOptions) -> Res
 /// Continues the run whose outputs (and `checkpoint.bin`) are in `dir`; `threads` overrides
 /// the worker count stored in the checkpoint.
 pub fn resume(dir: &Path, threads: Option<usize>, no_output: bool) -> Result<ParallelOutcome> {
+    resume_on_rank(dir, threads, no_output)?.ok_or_else(|| anyhow!("this MPI rank holds no coordinator"))
+}
+
+/// [`resume`] as this process's part of an MPI job (`mpirun -np N csph resume DIR`): every
+/// rank reads the scene and the checkpoint from `dir` (a folder all ranks see), only rank 0
+/// writes; the outcome on rank 0, `None` on the others.
+pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Result<Option<ParallelOutcome>> {
     let used = dir.join("used.toml");
     let text =
         std::fs::read_to_string(&used).with_context(|| format!("{}: cannot read the run's scene", used.display()))?;
@@ -118,8 +125,13 @@ pub fn resume(dir: &Path, threads: Option<usize>, no_output: bool) -> Result<Par
     if let Some(t) = threads {
         opts.decomposition.threads = t;
     }
-    let out = if no_output { None } else { Some(OutputDir::create(dir)?) };
-    start(&loaded, &opts, out, Some((ck, threads)))?.ok_or_else(|| anyhow!("this MPI rank holds no coordinator"))
+    let root = Distribution::from_environment().rank() == 0;
+    let out = if no_output || !root {
+        None
+    } else {
+        Some(OutputDir::create(dir)?)
+    };
+    start(&loaded, &opts, out, Some((ck, threads)))
 }
 
 type ResumeFrom = Option<(PathBuf, Option<usize>)>;

@@ -34,10 +34,25 @@ use csph_physics::store::Particles;
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, nearest};
 use crate::message::{
-    Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch, StepCommand, StepReport,
-    TraceEvent,
+    Adoption, Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch, StepCommand,
+    StepReport, TraceEvent,
 };
-use crate::transport::{Envelope, Receiver, Transport};
+use crate::transport::{Envelope, Receiver, Transport, encoded_len};
+
+/// The receivers and steppers of the cells that are not on this process now (MPI): a cell
+/// that moves away leaves its own here, and the host that adopts a cell takes them.
+pub(crate) struct Pool<const D: usize, K: Kernel, S: PairScheme<D>, R> {
+    pub receivers: std::sync::Mutex<Vec<Option<R>>>,
+    pub steppers: std::sync::Mutex<Vec<Option<Stepper<D, K, S>>>>,
+}
+
+/// How a cell actor ended.
+pub(crate) enum Exit {
+    /// The run ended (stop command).
+    Done,
+    /// The cell moved to another rank.
+    Moved,
+}
 
 /// Where a phase's time is booked.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -95,6 +110,12 @@ pub(crate) struct Cell<const D: usize, K: Kernel, S: PairScheme<D>, T: Transport
     /// Virtual time up to which the clock's advance has been booked: every virtual second
     /// of a cell lands in exactly one of compute / wait / exchange, so the books add up.
     booked_to: f64,
+    /// The rank the cell is on.
+    rank: usize,
+    /// The stepper's own `self_images` before the cell changed it (restored when it moves).
+    self_images0: bool,
+    /// Where a moving cell leaves its receiver and stepper (MPI).
+    pub pool: Option<Arc<Pool<D, K, S, T::Rx>>>,
 }
 
 impl<const D: usize, K, S, T> Cell<D, K, S, T>
@@ -116,6 +137,8 @@ where
         trace_steps: u64,
     ) -> Self {
         let domain = stepper.domain;
+        let self_images0 = stepper.self_images;
+        let rank = transport.rank_of(id);
         // cells keep unwrapped frames; periodic images arrive as halo particles
         stepper.domain.periodic = [false; D];
         stepper.self_images = false;
@@ -145,9 +168,53 @@ where
             compute_s: 0.0,
             wait_s: 0.0,
             exchange_s: 0.0,
+            rank,
+            self_images0,
+            pool: None,
             clock,
             booked_to: 0.0,
         }
+    }
+
+    /// A cell adopted from another rank: its actor starts again from the moved state, with
+    /// the step it was about to take waiting in its stash.
+    #[allow(clippy::too_many_arguments)]
+    pub fn adopt(
+        a: Adoption<D>,
+        n_cells: usize,
+        stepper: Stepper<D, K, S>,
+        transport: Arc<T>,
+        rx: T::Rx,
+        epoch: Instant,
+        trace_steps: u64,
+        pool: Arc<Pool<D, K, S, T::Rx>>,
+    ) -> Self {
+        let p = a.particles.to_particles(a.gradients);
+        let mut cell = Cell::new(
+            a.cell,
+            n_cells,
+            p,
+            stepper,
+            a.generator,
+            transport,
+            rx,
+            epoch,
+            trace_steps,
+        );
+        cell.time = a.time;
+        cell.rank = cell.transport.local_rank();
+        cell.stepper.stats.rebuilds = a.rebuilds;
+        cell.stepper.stats.steps = a.steps;
+        cell.stepper.failures = a.failures;
+        cell.pool = Some(pool);
+        cell.pending.push(Envelope {
+            from: n_cells,
+            sent: Instant::now(),
+            deliver_at: None,
+            msg: Message::Step(a.command),
+            arrival_vt: None,
+        });
+        cell
     }
 
     fn stamp(&mut self) -> Stamp {
@@ -252,15 +319,97 @@ where
             c.resume();
         }
         let res = self.run_inner().await;
-        if let Err(e) = &res {
-            let _ = self
-                .transport
-                .send(self.id, self.coordinator, Message::Failed(e.clone()));
+        match res {
+            Err(e) => {
+                let _ = self
+                    .transport
+                    .send(self.id, self.coordinator, Message::Failed(e.clone()));
+                Err(e)
+            }
+            Ok(Exit::Done) => Ok(()),
+            Ok(Exit::Moved) => {
+                // leave the receiver and a clean stepper for a later return to this rank
+                let Cell {
+                    id,
+                    rx,
+                    mut stepper,
+                    domain,
+                    self_images0,
+                    pool,
+                    ..
+                } = self;
+                stepper.domain = domain;
+                stepper.self_images = self_images0;
+                stepper.invalidate();
+                let pool = pool.ok_or_else(|| format!("cell {id}: moved without a pool"))?;
+                if let (Ok(mut r), Ok(mut s)) = (pool.receivers.lock(), pool.steppers.lock()) {
+                    r[id] = Some(rx);
+                    s[id] = Some(stepper);
+                }
+                Ok(())
+            }
         }
-        res
     }
 
-    async fn run_inner(&mut self) -> Result<(), String> {
+    /// Hands the cell to its new rank (MPI): the whole state and the step it is about to
+    /// take go to the new rank's host, its timeline so far to the writer.
+    fn move_away(&mut self, cmd: &StepCommand<D>) -> Result<(), String> {
+        if !self.pending.is_empty() {
+            return Err(format!(
+                "step {}, cell {}: {} messages pending when moving to another rank",
+                cmd.step,
+                self.id,
+                self.pending.len()
+            ));
+        }
+        let mut command = cmd.clone();
+        command.snapshot = None;
+        command.checkpoint = false;
+        let a = Adoption {
+            cell: self.id,
+            time: self.time,
+            generator: self.generator,
+            rebuilds: self.stepper.stats.rebuilds,
+            steps: self.stepper.stats.steps,
+            failures: self.stepper.failures,
+            gradients: self.p.grad.is_some(),
+            particles: ParticleBatch::of(&self.p),
+            command,
+        };
+        let trace = std::mem::take(&mut self.trace);
+        if !trace.is_empty() {
+            self.send(self.writer, Message::Trace(trace))?;
+        }
+        // routed by the new placement: to the host of the new rank
+        self.send(self.id, Message::Adopt(Box::new(a)))
+    }
+
+    /// An emulated move: the cell stays in this process; its state crosses the emulated
+    /// network and its clock goes on at its new rank.
+    fn move_emulated(&mut self, cmd: &StepCommand<D>, to_rank: usize) -> Result<(), String> {
+        let t = self.stamp();
+        let msg = Message::Adopt(Box::new(Adoption {
+            cell: self.id,
+            time: self.time,
+            generator: self.generator,
+            rebuilds: self.stepper.stats.rebuilds,
+            steps: self.stepper.stats.steps,
+            failures: self.stepper.failures,
+            gradients: self.p.grad.is_some(),
+            particles: ParticleBatch::of(&self.p),
+            command: cmd.clone(),
+        }));
+        let bytes = encoded_len(&msg).map_err(|e| format!("cell {}: {e}", self.id))?;
+        if let Some(c) = self.clock.as_mut() {
+            c.charge();
+            c.clocks().charge_move(self.id, self.rank, bytes);
+        }
+        self.rank = to_rank;
+        self.book("move to another rank", Cat::Exchange, t);
+        Ok(())
+    }
+
+    async fn run_inner(&mut self) -> Result<Exit, String> {
         let mut last_report = self.stamp();
         loop {
             let t0 = self.stamp();
@@ -286,7 +435,19 @@ where
                 self.send_frame(FramePurpose::Final)?;
                 let trace = std::mem::take(&mut self.trace);
                 self.send(self.writer, Message::Trace(trace))?;
-                return Ok(());
+                return Ok(Exit::Done);
+            }
+            if let Some(pl) = &cmd.placement {
+                let to_rank = pl.get(self.id).map(|&r| r as usize).unwrap_or(self.rank);
+                if self.transport.moves_actors() {
+                    self.transport.apply_placement(cmd.step, pl);
+                    if to_rank != self.rank {
+                        self.move_away(&cmd)?;
+                        return Ok(Exit::Moved);
+                    }
+                } else if to_rank != self.rank {
+                    self.move_emulated(&cmd, to_rank)?;
+                }
             }
             let flow = self.step_once(&cmd).await?;
             let t1 = self.stamp();

@@ -41,6 +41,29 @@ pub enum Placement {
     },
 }
 
+/// What re-placement weighs a cell by.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplaceWeight {
+    /// Its measured compute seconds over the balancing window (what the ranks really spend).
+    #[default]
+    Compute,
+    /// Its particle count: where cells go then does not depend on timings, so the moves are
+    /// reproducible run to run (for comparing runs, and for the tests of the moves).
+    Particles,
+}
+
+impl std::str::FromStr for ReplaceWeight {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "compute" => Ok(ReplaceWeight::Compute),
+            "particles" => Ok(ReplaceWeight::Particles),
+            other => Err(format!("'{other}': expected compute or particles")),
+        }
+    }
+}
+
 /// Everything the runtime needs to know about the decomposition.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DecompositionConfig {
@@ -63,6 +86,14 @@ pub struct DecompositionConfig {
     pub placement: Placement,
     /// Steps recorded in the trace (the first ones), 0 = no trace.
     pub trace_steps: u64,
+    /// Re-placing cells on ranks (runs on several ranks, real or emulated): at a balancing
+    /// step the coordinator places the cells again by generator position, weighted by their
+    /// measured compute time, and moves the cells whose rank changes when the heaviest rank's
+    /// compute would fall by at least this fraction, in [0, 1); `None`: cells keep their
+    /// first rank.
+    pub replace: Option<f64>,
+    /// What re-placement weighs a cell by.
+    pub replace_by: ReplaceWeight,
 }
 
 impl Default for DecompositionConfig {
@@ -77,6 +108,8 @@ impl Default for DecompositionConfig {
             checkpoint_every: 0,
             placement: Placement::Grid,
             trace_steps: 200,
+            replace: Some(0.05),
+            replace_by: ReplaceWeight::Compute,
         }
     }
 }
@@ -120,6 +153,9 @@ pub enum ConfigError {
     /// Crowded fraction outside (0, 1].
     #[error("crowded placement fraction = {0}: must be in (0, 1]")]
     BadFraction(f64),
+    /// Re-placement threshold outside [0, 1).
+    #[error("replace = {0}: the fraction by which the heaviest rank must get lighter must be in [0, 1)")]
+    BadReplace(f64),
 }
 
 impl DecompositionConfig {
@@ -165,6 +201,11 @@ impl DecompositionConfig {
             && !(fraction > 0.0 && fraction <= 1.0)
         {
             return Err(ConfigError::BadFraction(fraction));
+        }
+        if let Some(r) = self.replace
+            && !(0.0..1.0).contains(&r)
+        {
+            return Err(ConfigError::BadReplace(r));
         }
         Ok(())
     }

@@ -15,10 +15,11 @@ use csph_physics::boundary::Domain;
 use csph_physics::diagnostics::Totals;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{DecompositionConfig, Mode};
+use crate::config::{DecompositionConfig, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, balance_shifts, build_links};
 use crate::message::{Message, StepCommand, StepReport, Topology};
+use crate::placement;
 use crate::transport::{Envelope, Receiver, Transport};
 
 /// One row of `load.csv`: the load of every cell over a balancing window.
@@ -37,6 +38,12 @@ pub struct LoadRow {
     /// Σ compute / (N · max compute): the compute share of step time if every cell had its own
     /// core and a step lasted as long as the slowest cell's compute.
     pub emulated_share: f64,
+    /// Max / mean of the ranks' compute seconds over the window (1 on one rank).
+    #[serde(default)]
+    pub rank_imbalance: f64,
+    /// Cells moved to another rank at this step (re-placement; 0 on one rank).
+    #[serde(default)]
+    pub moved: usize,
 }
 
 /// Per-step numbers the coordinator sees.
@@ -123,6 +130,8 @@ impl<const D: usize> CoordinatorState<D> {
 /// What the coordinator returns.
 pub(crate) struct CoordOutcome<const D: usize> {
     pub state: CoordinatorState<D>,
+    /// Rank of every cell at the end.
+    pub rank_of: Vec<usize>,
     pub stats: Vec<StepStat>,
     pub latencies: Vec<f64>,
 }
@@ -139,6 +148,10 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     pub state: CoordinatorState<D>,
     pending_msgs: Vec<Envelope<D>>,
     clock: Option<ActorClock>,
+    /// Rank of every cell now.
+    rank_of: Vec<usize>,
+    /// A placement decided at a balancing step, applied at the next rebuild.
+    pending_placement: Option<Vec<usize>>,
 }
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
@@ -151,10 +164,18 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         snapshot_every: f64,
         transport: Arc<T>,
         rx: T::Rx,
-        state: CoordinatorState<D>,
+        mut state: CoordinatorState<D>,
+        rank_of: Vec<usize>,
     ) -> Self {
         let clock = transport.virtual_clocks().map(|c| ActorClock::new(c, config.cells));
+        // a resumed run places its cells afresh; a re-placement stored with the checkpoint's
+        // next command refers to the old run's placement
+        if let Some(next) = state.next.as_mut() {
+            next.placement = None;
+        }
         Coordinator {
+            rank_of,
+            pending_placement: None,
             n: config.cells,
             config,
             domain,
@@ -185,6 +206,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 let _ = self.transport.send(self.me(), c, Message::Abort(why.to_string()));
             }
         }
+        let _ = self.transport.release_hosts(self.me());
     }
 
     /// One message of each cell accepted by `want`, indexed by cell.
@@ -253,6 +275,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 checkpoint: false,
                 want_totals: true,
                 stop: false,
+                placement: None,
             },
         };
         if let Some(c) = self.clock.as_mut() {
@@ -271,8 +294,25 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                     "coordinator decision"
                 );
             }
+            let old_rank_of = match &cmd.placement {
+                Some(pl) => {
+                    // later sends (links, the next commands) go to the new ranks; this
+                    // command still reaches each cell where it is now
+                    self.transport.apply_placement(cmd.step, pl);
+                    let old = std::mem::replace(&mut self.rank_of, pl.iter().map(|&r| r as usize).collect());
+                    Some(old)
+                }
+                None => None,
+            };
             for c in 0..self.n {
-                self.send(c, Message::Step(cmd.clone()))?;
+                let msg = Message::Step(cmd.clone());
+                match &old_rank_of {
+                    Some(old) => self
+                        .transport
+                        .send_to_rank(self.me(), c, old[c], msg)
+                        .map_err(|e| format!("coordinator: {e}"))?,
+                    None => self.send(c, msg)?,
+                }
             }
             if cmd.checkpoint {
                 let mut st = self.state.clone();
@@ -284,6 +324,9 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             }
             if cmd.stop {
                 self.send(self.n + 1, Message::Done)?;
+                self.transport
+                    .release_hosts(self.me())
+                    .map_err(|e| format!("coordinator: {e}"))?;
                 break;
             }
             if cmd.rebuild {
@@ -332,6 +375,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         }
         Ok(CoordOutcome {
             state: self.state.clone(),
+            rank_of: self.rank_of.clone(),
             stats,
             latencies,
         })
@@ -409,6 +453,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             checkpoint: false,
             want_totals: true,
             stop: false,
+            placement: None,
         };
         if t >= t_end * (1.0 - 1e-12) {
             cmd.stop = true;
@@ -430,7 +475,13 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             let max = load.iter().cloned().fold(0.0, f64::max);
             let cmax = s.compute_acc.iter().cloned().fold(0.0, f64::max);
             let csum: f64 = s.compute_acc.iter().sum();
+            let ranks = self.transport.ranks();
+            let rank_load = placement::rank_loads(&s.compute_acc, &self.rank_of, ranks);
+            let rmax = rank_load.iter().cloned().fold(0.0, f64::max);
+            let rank_imbalance = if csum > 0.0 { rmax * ranks as f64 / csum } else { 1.0 };
             s.load_rows.push(LoadRow {
+                rank_imbalance,
+                moved: 0,
                 step: s.step,
                 time: t,
                 load: load.clone(),
@@ -455,6 +506,34 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 let base = s.pending.as_ref().unwrap_or(&s.generators);
                 s.pending = Some(base.iter().zip(&shifts).map(|(g, d)| g + d).collect());
                 forced = true;
+            }
+            if let Some(threshold) = self.config.replace
+                && ranks > 1
+                && rmax > 0.0
+            {
+                // the cells' compute over the window (or their particles), on the
+                // generators they will have
+                let weight: Vec<f64> = match self.config.replace_by {
+                    ReplaceWeight::Particles => reports.iter().map(|r| r.n as f64 + 1.0).collect(),
+                    ReplaceWeight::Compute => s.compute_acc.clone(),
+                };
+                let old_max = placement::rank_loads(&weight, &self.rank_of, ranks)
+                    .into_iter()
+                    .fold(0.0, f64::max);
+                let gens = s.pending.as_ref().unwrap_or(&s.generators);
+                let new = placement::replace_cells(gens, &weight, ranks, &self.rank_of);
+                let new_max = placement::rank_loads(&weight, &new, ranks)
+                    .into_iter()
+                    .fold(0.0, f64::max);
+                if new != self.rank_of && new_max <= (1.0 - threshold) * old_max {
+                    let moved = new.iter().zip(&self.rank_of).filter(|(a, b)| a != b).count();
+                    if let Some(row) = s.load_rows.last_mut() {
+                        row.moved = moved;
+                    }
+                    tracing::debug!(step = s.step, moved, old_max, new_max, "re-placing cells on ranks");
+                    self.pending_placement = Some(new);
+                    forced = true;
+                }
             }
             s.flow_acc.iter_mut().for_each(|f| *f = Vector::zeros());
             s.compute_acc.iter_mut().for_each(|f| *f = 0.0);
@@ -482,6 +561,10 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 s.generators = g;
             }
             cmd.generators = Some(s.generators.clone());
+            cmd.placement = self
+                .pending_placement
+                .take()
+                .map(|p| p.into_iter().map(|r| r as u32).collect());
         }
         Ok(cmd)
     }

@@ -35,8 +35,8 @@
 //! core of its own to share; serialisation cost is measured by encoding each message once
 //! (as the MPI transport does).
 
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Mutex, RwLock};
 
 use serde::{Deserialize, Serialize};
 
@@ -216,8 +216,14 @@ pub struct EmulationReport {
     pub cells: usize,
     /// Network model.
     pub network: Option<NetworkModel>,
-    /// Rank of every cell.
+    /// Rank of every cell (at the end, after any re-placement).
     pub rank_of: Vec<usize>,
+    /// Cells moved to another rank by re-placements (a cell moved twice counts twice).
+    #[serde(default)]
+    pub moves: usize,
+    /// Bytes of cell state moved between ranks by re-placements.
+    #[serde(default)]
+    pub moved_bytes: u64,
     /// Every step.
     pub steps: Vec<EmulatedStep>,
     /// Σ halo particles received / Σ own particles, at the first rebuild.
@@ -338,12 +344,12 @@ impl RankState {
 pub struct Clocks {
     model: NetworkModel,
     n_cells: usize,
-    rank_of: Vec<usize>,
+    rank_of: Vec<AtomicUsize>,
     ranks: usize,
     hops: f64,
     vt: Vec<AtomicF64>,
     rank_state: Vec<Mutex<RankState>>,
-    cells_of: Vec<Vec<usize>>,
+    cells_of: RwLock<Vec<Vec<usize>>>,
     halo_n: Vec<AtomicUsize>,
     own_n: Vec<AtomicUsize>,
     halo_start: Mutex<Option<f64>>,
@@ -363,7 +369,7 @@ impl Clocks {
             }
         }
         Clocks {
-            cells_of,
+            cells_of: RwLock::new(cells_of),
             n_cells: n,
             ranks,
             hops,
@@ -379,13 +385,66 @@ impl Clocks {
                 rank_of: rank_of.clone(),
                 ..Default::default()
             }),
-            rank_of,
+            rank_of: rank_of.into_iter().map(AtomicUsize::new).collect(),
             model,
         }
     }
 
     fn rank(&self, ep: usize) -> usize {
-        self.rank_of.get(ep).copied().unwrap_or(0)
+        self.rank_of.get(ep).map(|r| r.load(Ordering::Relaxed)).unwrap_or(0)
+    }
+
+    /// Number of emulated ranks.
+    pub fn ranks(&self) -> usize {
+        self.ranks
+    }
+
+    /// The rank of cell `cell` now.
+    pub fn rank_of(&self, cell: usize) -> usize {
+        self.rank(cell)
+    }
+
+    /// Places the cells on new ranks (the coordinator calls this between steps, while no
+    /// cell computes); each moved cell then pays for its move with [`Self::charge_move`].
+    pub fn apply_placement(&self, rank_of: &[u32]) {
+        let mut cells_of = vec![Vec::new(); self.ranks];
+        let mut moved = 0;
+        for (c, a) in self.rank_of.iter().enumerate() {
+            let r = rank_of.get(c).map(|&r| r as usize).filter(|&r| r < self.ranks);
+            if let Some(r) = r {
+                moved += usize::from(a.swap(r, Ordering::Relaxed) != r);
+            }
+            cells_of[a.load(Ordering::Relaxed)].push(c);
+        }
+        if let Ok(mut w) = self.cells_of.write() {
+            *w = cells_of;
+        }
+        if let Ok(mut rep) = self.report.lock() {
+            rep.rank_of = self.rank_of.iter().map(|a| a.load(Ordering::Relaxed)).collect();
+            rep.moves += moved;
+        }
+    }
+
+    /// Cell `cell` moved from rank `from` to its new rank with `bytes` bytes of state: its
+    /// clock goes to the arrival of that message (sent through `from`'s network interface,
+    /// as a point-to-point message); returns the virtual seconds the move took.
+    pub fn charge_move(&self, cell: usize, from: usize, bytes: usize) -> f64 {
+        let t = self.now(cell);
+        let m = &self.model;
+        let start = match self.rank_state.get(from).and_then(|r| r.lock().ok()) {
+            Some(mut r) => {
+                let s = t.max(r.nic_free);
+                r.nic_free = s + m.gap_s + (bytes.max(1) - 1) as f64 * m.gap_per_byte_s;
+                s
+            }
+            None => t,
+        };
+        let arrival = start + m.hop_s(bytes);
+        self.set(cell, arrival);
+        if let Ok(mut rep) = self.report.lock() {
+            rep.moved_bytes += bytes as u64;
+        }
+        arrival - t
     }
 
     /// The virtual time of endpoint `ep`.
@@ -444,18 +503,23 @@ impl Clocks {
             return 0.0;
         }
         let rank = self.rank(ep);
+        let horizon = match self.cells_of.read() {
+            Ok(cells_of) => match cells_of.get(rank) {
+                Some(cells) if cells.len() > 1 => {
+                    // no cell of this rank will ask for the core before the earliest clock
+                    Some(cells.iter().map(|&c| self.now(c)).fold(f64::INFINITY, f64::min))
+                }
+                _ => None,
+            },
+            Err(_) => None,
+        };
         let begin = match self.rank_state.get(rank).and_then(|r| r.lock().ok()) {
             Some(mut r) => {
-                if self.cells_of[rank].len() == 1 {
-                    t
-                } else {
-                    // no cell of this rank will ask for the core before the earliest clock
-                    let horizon = self.cells_of[rank]
-                        .iter()
-                        .map(|&c| self.now(c))
-                        .fold(f64::INFINITY, f64::min);
+                if let Some(horizon) = horizon {
                     r.busy.retain(|&(_, e)| e > horizon);
                     r.place(t, cpu_s)
+                } else {
+                    t
                 }
             }
             None => t,

@@ -49,14 +49,14 @@ use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
-pub use config::{ConfigError, DecompositionConfig, Mode, Placement};
+pub use config::{ConfigError, DecompositionConfig, Mode, Placement, ReplaceWeight};
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 
 use crate::coordinator::Coordinator;
 use crate::emulate::{Clocks, Emulation, EmulationReport};
-use crate::message::{ParticleBatch, TraceEvent};
-use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Transport};
+use crate::message::{Message, ParticleBatch, TraceEvent};
+use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receiver, Transport};
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change).
 pub const PROTOCOL_VERSION: u32 = 2;
@@ -396,6 +396,7 @@ where
                 rxs,
                 rank_of,
                 None,
+                None,
             )
         }
         Distribution::Emulated(e) => {
@@ -412,11 +413,28 @@ where
                 rxs,
                 rank_of,
                 Some(clocks),
+                None,
             )
         }
         #[cfg(feature = "mpi")]
         Distribution::Mpi(w) => {
-            let (transport, rxs) = mpi::MpiTransport::<D>::new(w, rank_of.clone()).map_err(RuntimeError::Mpi)?;
+            let (transport, ends) = mpi::MpiTransport::<D>::new(w, rank_of.clone()).map_err(RuntimeError::Mpi)?;
+            let me = w.rank();
+            let mut rxs = Vec::with_capacity(n_ep);
+            let mut parked = Vec::with_capacity(n);
+            for (e, rx) in ends.receivers.into_iter().enumerate() {
+                let here = rank_of[e] == me;
+                if e >= n {
+                    rxs.push(here.then_some(rx));
+                } else if here {
+                    rxs.push(Some(rx));
+                    parked.push(None);
+                } else {
+                    // waits in the pool for the cell to move here
+                    rxs.push(None);
+                    parked.push(Some(rx));
+                }
+            }
             let res = launch(
                 spec,
                 cell_parts,
@@ -427,6 +445,7 @@ where
                 rxs,
                 rank_of,
                 None,
+                Some(Host { rx: ends.host, parked }),
             );
             // every rank waits for the others before it reports (the writer on rank 0 has
             // every frame by now); on an error this is where the other ranks are waited for
@@ -441,8 +460,16 @@ where
     }
 }
 
+/// The host of a rank (MPI): the channel on which cells that move here arrive, and the
+/// receivers of the cells that are elsewhere now.
+#[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+struct Host<const D: usize> {
+    rx: LocalReceiver<D>,
+    parked: Vec<Option<LocalReceiver<D>>>,
+}
+
 /// Starts this process's actors on `transport` (`rxs[e]` is `None` for the endpoints of other
-/// ranks) and waits for them.
+/// ranks) and waits for them; with a `host` (MPI) also the actors of the cells that move here.
 #[allow(clippy::too_many_arguments)]
 fn launch<const D: usize, K, S, F, T>(
     spec: &RunSpec<D>,
@@ -454,6 +481,7 @@ fn launch<const D: usize, K, S, F, T>(
     mut rxs: Vec<Option<LocalReceiver<D>>>,
     rank_of: Vec<usize>,
     clocks: Option<Arc<Clocks>>,
+    host: Option<Host<D>>,
 ) -> Result<Option<RunResult<D>>, RuntimeError>
 where
     K: Kernel + Send + 'static,
@@ -482,6 +510,24 @@ where
         None => make_stepper()
             .map_err(|source| RuntimeError::Setup { cell: 0, source })?
             .reach_factor(),
+    };
+    // cells that may move here later find a stepper and their receiver in the pool
+    let host = match host {
+        Some(h) => {
+            let mut spare = Vec::with_capacity(n);
+            for (c, r) in h.parked.iter().enumerate() {
+                spare.push(match r {
+                    Some(_) => Some(make_stepper().map_err(|source| RuntimeError::Setup { cell: c, source })?),
+                    None => None,
+                });
+            }
+            let pool = Arc::new(cell::Pool {
+                receivers: std::sync::Mutex::new(h.parked),
+                steppers: std::sync::Mutex::new(spare),
+            });
+            Some((h.rx, pool))
+        }
+        None => None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(cfg.threads)
@@ -514,6 +560,7 @@ where
             transport.clone(),
             rx,
             state,
+            rank_of[..n].to_vec(),
         )
     });
     let trace_steps = cfg.trace_steps;
@@ -526,8 +573,40 @@ where
             };
             let mut cell = cell::Cell::new(c, n, p, st, gens0[c], transport.clone(), rx, epoch, trace_steps);
             cell.time = t_now;
+            cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
             handles.push(tokio::spawn(cell.run()));
         }
+        let host_task = host.map(|(mut hrx, pool)| {
+            let transport = transport.clone();
+            tokio::spawn(async move {
+                let mut adopted = Vec::new();
+                let mut errors = Vec::new();
+                while let Some(env) = hrx.recv().await {
+                    match env.msg {
+                        Message::Adopt(a) => {
+                            let c = a.cell;
+                            let rx = pool.receivers.lock().ok().and_then(|mut r| r.get_mut(c)?.take());
+                            let st = pool.steppers.lock().ok().and_then(|mut s| s.get_mut(c)?.take());
+                            let (Some(rx), Some(st)) = (rx, st) else {
+                                let why = format!(
+                                    "rank {}: cell {c} moved here but its receiver or stepper is missing",
+                                    transport.local_rank()
+                                );
+                                let _ = transport.send(n, n, Message::Failed(why.clone()));
+                                errors.push(why);
+                                continue;
+                            };
+                            let cell =
+                                cell::Cell::adopt(*a, n, st, transport.clone(), rx, epoch, trace_steps, pool.clone());
+                            adopted.push(tokio::spawn(cell.run()));
+                        }
+                        Message::Done => break,
+                        _ => {}
+                    }
+                }
+                (adopted, errors)
+            })
+        });
         let stop = stop_probe.clone();
         let stop_flag = stop.clone();
         let probe = tokio::spawn(async move {
@@ -548,6 +627,15 @@ where
             None => None,
         };
         let mut errors = Vec::new();
+        if let Some(t) = host_task {
+            match t.await {
+                Ok((adopted, host_errors)) => {
+                    handles.extend(adopted);
+                    errors.extend(host_errors);
+                }
+                Err(e) => errors.push(format!("host task: {e}")),
+            }
+        }
         for h in handles {
             match h.await {
                 Ok(Err(e)) => errors.push(e),
@@ -590,8 +678,7 @@ where
     let final_state = w
         .final_frame
         .ok_or_else(|| RuntimeError::Internal("the final state never reached the writer".into()))?;
-    let mut rank_of = rank_of;
-    rank_of.truncate(n);
+    let rank_of = co.rank_of;
     Ok(Some(RunResult {
         final_state,
         steps: co.state.step,

@@ -248,6 +248,9 @@ pub struct StepCommand<const D: usize> {
     pub want_totals: bool,
     /// Stop: send the final particles to the writer and end.
     pub stop: bool,
+    /// New rank of every cell, applied before this (rebuild) step: a cell whose rank changes
+    /// moves there with its particles ([`Message::Adopt`]); `None`: placement unchanged.
+    pub placement: Option<Vec<u32>>,
 }
 
 /// What a cell reports at the end of every step.
@@ -394,8 +397,36 @@ pub enum Message<const D: usize> {
     Trace(Vec<TraceEvent>),
     /// Coordinator → writer: the run state for a checkpoint.
     CheckpointMeta(Box<crate::coordinator::CoordinatorState<D>>),
-    /// Coordinator → writer: everything is done.
+    /// Coordinator → writer: everything is done. Coordinator → a rank's host (MPI): no more
+    /// cells will move to this rank.
     Done,
+    /// Cell → the host of the rank it moves to (MPI): the cell's whole state at the start of
+    /// a step, from which the host there starts the cell's actor again.
+    Adopt(Box<Adoption<D>>),
+}
+
+/// A cell moving to another rank: everything its actor carries from step to step (the same
+/// state a checkpoint keeps of it) and the command of the step it is about to take.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Adoption<const D: usize> {
+    /// The cell.
+    pub cell: usize,
+    /// Its time.
+    pub time: f64,
+    /// Its generator.
+    pub generator: Vector<D>,
+    /// Pair-list rebuilds it did so far.
+    pub rebuilds: u64,
+    /// Steps it took so far.
+    pub steps: u64,
+    /// Particles it saw fail so far (damage).
+    pub failures: u64,
+    /// Whether its particle store carries gradients.
+    pub gradients: bool,
+    /// Its particles.
+    pub particles: ParticleBatch<D>,
+    /// The step it is about to take (snapshot and checkpoint already done by the old host).
+    pub command: StepCommand<D>,
 }
 
 impl<const D: usize> Message<D> {
@@ -424,6 +455,7 @@ impl<const D: usize> Message<D> {
             Message::Trace(_) => "trace",
             Message::CheckpointMeta(_) => "checkpoint-meta",
             Message::Done => "done",
+            Message::Adopt(_) => "adopt",
         }
     }
 }

@@ -25,11 +25,17 @@
 //! that barrier within a timeout, or a rank that dies, ends the job through `MPI_Abort` or
 //! `mpirun`'s own clean-up — never a hang.
 //!
-//! Not done: cells keep the rank they were placed on at the start; balancing moves work
-//! between cells (generators move, particles migrate), hence between ranks, but whole cells
-//! are never re-placed.
+//! Re-placement: when balancing has moved work between ranks (generators move, particles
+//! migrate), the coordinator places the cells again ([`crate::placement::replace_cells`]) and
+//! a cell whose rank changes **moves**: at the start of the step that applies the new
+//! placement it sends its whole state ([`Message::Adopt`]) to the host task of its new rank,
+//! which starts its actor there from that state; its receiver and stepper stay behind in a
+//! pool for a later return. Every process switches its routing table when the first of its
+//! actors receives that step's command, so every message of that step already goes to the
+//! new rank, where it waits in the cell's channel until the actor starts. The coordinator
+//! sends that command itself to each cell's old rank.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -418,35 +424,53 @@ impl Progress {
 }
 
 /// Local channels for this rank's endpoints, MPI for the others.
+///
+/// Every rank has a channel for **every** endpoint: a cell that moves here (re-placement)
+/// finds the messages its neighbours sent it before its actor started waiting in its own
+/// channel. Which rank an endpoint is on is a table of atomics, changed only by
+/// [`Transport::apply_placement`] (once per process and step, before any actor of the process
+/// sends a message of that step). A message for the **host** of a rank (the endpoint number
+/// just past the writer) or an [`Message::Adopt`] goes to this rank's host channel.
 pub struct MpiTransport<const D: usize> {
     rank: usize,
-    rank_of: Vec<usize>,
-    local: Vec<Option<tmpsc::UnboundedSender<Envelope<D>>>>,
+    ranks: usize,
+    rank_of: Vec<AtomicUsize>,
+    placed: Mutex<u64>,
+    local: Vec<tmpsc::UnboundedSender<Envelope<D>>>,
+    host: tmpsc::UnboundedSender<Envelope<D>>,
     out: mpsc::Sender<Req>,
 }
 
-// SAFETY-free note: `mpsc::Sender` is `Sync` since Rust 1.72, so the transport can be shared.
+/// What [`MpiTransport::new`] hands to the actors of this rank.
+pub struct MpiEndpoints<const D: usize> {
+    /// The receiver of every endpoint (those of other ranks wait for cells that move here).
+    pub receivers: Vec<LocalReceiver<D>>,
+    /// This rank's host: adoptions of cells that move here, and the end of the moves.
+    pub host: LocalReceiver<D>,
+}
+
+fn envelope<const D: usize>(from: usize, msg: Message<D>) -> Envelope<D> {
+    Envelope {
+        from,
+        sent: Instant::now(),
+        deliver_at: None,
+        msg,
+        arrival_vt: None,
+    }
+}
 
 impl<const D: usize> MpiTransport<D> {
-    /// A transport over `world` for endpoints placed by `rank_of` (cells, coordinator, writer);
-    /// the receivers of this rank's endpoints (`None` for the others). Incoming messages that
-    /// arrived before this call are delivered now.
-    pub fn new(world: &MpiWorld, rank_of: Vec<usize>) -> Result<(Arc<Self>, Vec<Option<LocalReceiver<D>>>), String> {
+    /// A transport over `world` for endpoints placed by `rank_of` (cells, coordinator, writer)
+    /// and the receivers of every endpoint. Incoming messages that arrived before this call
+    /// are delivered now.
+    pub fn new(world: &MpiWorld, rank_of: Vec<usize>) -> Result<(Arc<Self>, MpiEndpoints<D>), String> {
         let n = rank_of.len();
-        let (senders, receivers) = channels::<D>(n);
+        let (local, receivers) = channels::<D>(n);
+        let (host_tx, host_rx) = channels::<D>(1);
+        let host = host_tx[0].clone();
         let me = world.rank();
-        let mut local = Vec::with_capacity(n);
-        let mut rxs = Vec::with_capacity(n);
-        for ((tx, rx), &r) in senders.into_iter().zip(receivers).zip(&rank_of) {
-            if r == me {
-                local.push(Some(tx));
-                rxs.push(Some(rx));
-            } else {
-                local.push(None);
-                rxs.push(None);
-            }
-        }
         let deliver_to = local.clone();
+        let deliver_host = host.clone();
         let deliver: Deliver = Box::new(move |bytes: Vec<u8>| {
             if bytes.len() < 8 {
                 return Err(format!("a {}-byte message is too short for its header", bytes.len()));
@@ -456,29 +480,36 @@ impl<const D: usize> MpiTransport<D> {
             let (msg, _): (Message<D>, usize) =
                 bincode::serde::decode_from_slice(&bytes[8..], bincode::config::standard())
                     .map_err(|e| format!("cannot decode a message from endpoint {from} to {to}: {e}"))?;
-            let tx = deliver_to
-                .get(to)
-                .and_then(|t| t.as_ref())
-                .ok_or_else(|| format!("a message for endpoint {to}, which is not on this rank"))?;
+            let tx = if to == n || matches!(msg, Message::Adopt(_)) {
+                &deliver_host
+            } else {
+                deliver_to
+                    .get(to)
+                    .ok_or_else(|| format!("a message for endpoint {to}, but there are {n}"))?
+            };
             // a receiver that has finished (after an abort) drops late messages
-            let _ = tx.send(Envelope {
-                from,
-                sent: Instant::now(),
-                deliver_at: None,
-                msg,
-                arrival_vt: None,
-            });
+            let _ = tx.send(envelope(from, msg));
             Ok(())
         });
         world.request(Req::Attach(deliver))?;
+        let host_rx = host_rx
+            .into_iter()
+            .next()
+            .ok_or_else(|| "no host channel".to_string())?;
         Ok((
             Arc::new(MpiTransport {
                 rank: me,
-                rank_of,
+                ranks: world.size(),
+                rank_of: rank_of.into_iter().map(AtomicUsize::new).collect(),
+                placed: Mutex::new(0),
                 local,
+                host,
                 out: world.sender()?,
             }),
-            rxs,
+            MpiEndpoints {
+                receivers,
+                host: host_rx,
+            },
         ))
     }
 
@@ -486,27 +517,9 @@ impl<const D: usize> MpiTransport<D> {
     pub fn detach(world: &MpiWorld) {
         let _ = world.request(Req::Detach);
     }
-}
 
-impl<const D: usize> Transport<D> for MpiTransport<D> {
-    type Rx = LocalReceiver<D>;
-
-    fn send(&self, from: usize, to: usize, msg: Message<D>) -> Result<(), TransportError> {
-        let n = self.rank_of.len();
-        let &rank = self.rank_of.get(to).ok_or(TransportError::NoEndpoint { to, n })?;
+    fn post(&self, from: usize, to: usize, rank: usize, msg: Message<D>) -> Result<(), TransportError> {
         let kind = msg.kind();
-        if rank == self.rank {
-            let tx = self.local[to].as_ref().ok_or(TransportError::NoEndpoint { to, n })?;
-            return tx
-                .send(Envelope {
-                    from,
-                    sent: Instant::now(),
-                    deliver_at: None,
-                    msg,
-                    arrival_vt: None,
-                })
-                .map_err(|_| TransportError::Closed { to, from, kind });
-        }
         let mut bytes = Vec::with_capacity(256);
         bytes.extend_from_slice(&(from as u32).to_le_bytes());
         bytes.extend_from_slice(&(to as u32).to_le_bytes());
@@ -520,8 +533,77 @@ impl<const D: usize> Transport<D> for MpiTransport<D> {
             .send(Req::Send { rank, bytes })
             .map_err(|_| TransportError::NetworkDown { to, kind })
     }
+}
+
+impl<const D: usize> Transport<D> for MpiTransport<D> {
+    type Rx = LocalReceiver<D>;
+
+    fn send(&self, from: usize, to: usize, msg: Message<D>) -> Result<(), TransportError> {
+        let n = self.rank_of.len();
+        let rank = self
+            .rank_of
+            .get(to)
+            .ok_or(TransportError::NoEndpoint { to, n })?
+            .load(Ordering::Relaxed);
+        self.send_to_rank(from, to, rank, msg)
+    }
 
     fn endpoints(&self) -> usize {
         self.rank_of.len()
+    }
+
+    fn ranks(&self) -> usize {
+        self.ranks
+    }
+
+    fn rank_of(&self, ep: usize) -> usize {
+        self.rank_of.get(ep).map(|r| r.load(Ordering::Relaxed)).unwrap_or(0)
+    }
+
+    fn local_rank(&self) -> usize {
+        self.rank
+    }
+
+    fn moves_actors(&self) -> bool {
+        true
+    }
+
+    fn apply_placement(&self, version: u64, rank_of: &[u32]) {
+        // the lock orders this process's actors: whoever comes second sees the new table
+        let Ok(mut placed) = self.placed.lock() else {
+            return;
+        };
+        if version <= *placed {
+            return;
+        }
+        for (a, &r) in self.rank_of.iter().zip(rank_of) {
+            if (r as usize) < self.ranks {
+                a.store(r as usize, Ordering::Relaxed);
+            }
+        }
+        *placed = version;
+    }
+
+    fn send_to_rank(&self, from: usize, to: usize, rank: usize, msg: Message<D>) -> Result<(), TransportError> {
+        let n = self.rank_of.len();
+        if rank != self.rank {
+            return self.post(from, to, rank, msg);
+        }
+        let kind = msg.kind();
+        let tx = if to == n || matches!(msg, Message::Adopt(_)) {
+            &self.host
+        } else {
+            self.local.get(to).ok_or(TransportError::NoEndpoint { to, n })?
+        };
+        tx.send(envelope(from, msg))
+            .map_err(|_| TransportError::Closed { to, from, kind })
+    }
+
+    fn release_hosts(&self, from: usize) -> Result<(), TransportError> {
+        let host = self.rank_of.len();
+        for r in 0..self.ranks {
+            self.send_to_rank(from, host, r, Message::Done)?;
+        }
+        Ok(())
     }
 }

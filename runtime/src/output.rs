@@ -112,18 +112,19 @@ pub fn trace_json(traces: &[Vec<TraceEvent>]) -> String {
 }
 
 /// `load.csv`: one row per balancing step: step, time, imbalance (max/mean load), emulated
-/// compute share, then the load of every cell.
+/// compute share, rank imbalance (max/mean compute of the ranks), cells moved to another
+/// rank, then the load of every cell.
 pub fn load_csv(rows: &[LoadRow]) -> String {
     let n = rows.first().map(|r| r.load.len()).unwrap_or(0);
-    let mut s = String::from("step,time,imbalance,emulated_share");
+    let mut s = String::from("step,time,imbalance,emulated_share,rank_imbalance,moved");
     for c in 0..n {
         s.push_str(&format!(",L_{c}"));
     }
     s.push('\n');
     for r in rows {
         s.push_str(&format!(
-            "{},{:e},{:.6},{:.6}",
-            r.step, r.time, r.imbalance, r.emulated_share
+            "{},{:e},{:.6},{:.6},{:.6},{}",
+            r.step, r.time, r.imbalance, r.emulated_share, r.rank_imbalance, r.moved
         ));
         for l in &r.load {
             s.push_str(&format!(",{l:.6}"));
@@ -242,7 +243,8 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             Message::CheckpointMeta(st) => {
                 metas.insert(st.step, *st);
             }
-            Message::Trace(t) if env.from < n => traces[env.from] = Some(t),
+            // a cell that moved between ranks sends its timeline in parts
+            Message::Trace(t) if env.from < n => traces[env.from].get_or_insert_with(Vec::new).extend(t),
             Message::Done => done = true,
             Message::Abort(why) => {
                 note(&mut out, why);

@@ -15,6 +15,53 @@ pub fn place_cells<const D: usize>(generators: &[Vector<D>], weight: &[f64], ran
     rank_of
 }
 
+/// Total `weight` of every rank under `rank_of`.
+pub fn rank_loads(weight: &[f64], rank_of: &[usize], ranks: usize) -> Vec<f64> {
+    let mut load = vec![0.0; ranks];
+    for (&w, &r) in weight.iter().zip(rank_of) {
+        if let Some(l) = load.get_mut(r) {
+            *l += w.max(0.0);
+        }
+    }
+    load
+}
+
+/// A new placement for cells now placed by `old`: [`place_cells`] on the current generators
+/// and weights, its groups then numbered so that each keeps as much of an old rank's weight
+/// as possible (greedy matching on the overlap, ties by rank number), so that only the
+/// cells that must move do. Deterministic.
+pub fn replace_cells<const D: usize>(
+    generators: &[Vector<D>],
+    weight: &[f64],
+    ranks: usize,
+    old: &[usize],
+) -> Vec<usize> {
+    let groups = place_cells(generators, weight, ranks);
+    // overlap[(group, old rank)] = weight the group keeps on that rank
+    let mut overlap: std::collections::BTreeMap<(usize, usize), f64> = std::collections::BTreeMap::new();
+    for (c, &g) in groups.iter().enumerate() {
+        let w = weight.get(c).copied().unwrap_or(0.0).max(0.0) + 1e-300;
+        *overlap.entry((g, old.get(c).copied().unwrap_or(g))).or_insert(0.0) += w;
+    }
+    let mut pairs: Vec<((usize, usize), f64)> = overlap.into_iter().collect();
+    pairs.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut label = vec![usize::MAX; ranks];
+    let mut taken = vec![false; ranks];
+    for ((g, r), _) in pairs {
+        if g < ranks && r < ranks && label[g] == usize::MAX && !taken[r] {
+            label[g] = r;
+            taken[r] = true;
+        }
+    }
+    let mut free = (0..ranks).filter(|&r| !taken[r]);
+    for l in label.iter_mut() {
+        if *l == usize::MAX {
+            *l = free.next().unwrap_or(0);
+        }
+    }
+    groups.iter().map(|&g| label.get(g).copied().unwrap_or(0)).collect()
+}
+
 fn split<const D: usize>(
     g: &[Vector<D>],
     w: &[f64],
@@ -99,5 +146,25 @@ mod tests {
         let mut s = r.clone();
         s.sort_unstable();
         assert_eq!(s, (0..8).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn replacing_moves_only_what_must_move() {
+        // 8 cells in a row on 2 ranks; the right half gets 3× heavier: the split moves left
+        let g: Vec<Vector<2>> = (0..8).map(|k| Vector::<2>::new(k as f64, 0.0)).collect();
+        let old = place_cells(&g, &[1.0; 8], 2);
+        assert_eq!(old, vec![0, 0, 0, 0, 1, 1, 1, 1]);
+        let w = [1.0, 1.0, 1.0, 1.0, 3.0, 3.0, 3.0, 3.0];
+        let new = replace_cells(&g, &w, 2, &old);
+        // total 16: the best cut gives the left rank 4 + 3 (cells 0..5) and the right 9 → or
+        // 4 + 3 + 3 = 10 vs 6; the first is closer to 8 (error 1 vs 2)
+        assert_eq!(new, vec![0, 0, 0, 0, 0, 1, 1, 1]);
+        let (a, b) = (rank_loads(&w, &old, 2), rank_loads(&w, &new, 2));
+        assert_eq!(a, vec![4.0, 12.0]);
+        assert_eq!(b, vec![7.0, 9.0]);
+        // the labels follow the old ranks even when the groups' order would swap them
+        let flipped: Vec<usize> = old.iter().map(|&r| 1 - r).collect();
+        let again = replace_cells(&g, &w, 2, &flipped);
+        assert_eq!(again, vec![1, 1, 1, 1, 1, 0, 0, 0]);
     }
 }

@@ -88,6 +88,38 @@ pub trait Transport<const D: usize>: Send + Sync + 'static {
     fn virtual_clocks(&self) -> Option<Arc<Clocks>> {
         None
     }
+    /// Number of ranks the cells are placed on (1 for one process, unemulated).
+    fn ranks(&self) -> usize {
+        1
+    }
+    /// The rank endpoint `ep` is placed on now (the coordinator and the writer: 0).
+    fn rank_of(&self, _ep: usize) -> usize {
+        0
+    }
+    /// The rank this process is (MPI); 0 otherwise.
+    fn local_rank(&self) -> usize {
+        0
+    }
+    /// True when a cell that changes rank must move its actor to another process (MPI); an
+    /// emulated move only re-binds the cell's virtual clock.
+    fn moves_actors(&self) -> bool {
+        false
+    }
+    /// Places the cells on new ranks, `rank_of[c]` for cell `c`: every later send to a cell
+    /// goes to its new rank. Idempotent per `version` (the step it applies to): in a
+    /// multi-process run every process applies it once, when the first of its actors learns
+    /// of it, and before any of them sends a message of that step.
+    fn apply_placement(&self, _version: u64, _rank_of: &[u32]) {}
+    /// Sends `msg` to endpoint `to` as placed on `rank` (the coordinator's command to a cell
+    /// that is still on its old rank); in one process this is [`Self::send`].
+    fn send_to_rank(&self, from: usize, to: usize, _rank: usize, msg: Message<D>) -> Result<(), TransportError> {
+        self.send(from, to, msg)
+    }
+    /// Tells the host of every rank that no more cells will move there (MPI; the end of a
+    /// run or an abort); nothing to do in one process.
+    fn release_hosts(&self, _from: usize) -> Result<(), TransportError> {
+        Ok(())
+    }
 }
 
 /// The receiving end of one endpoint.
@@ -251,5 +283,22 @@ impl<const D: usize> Transport<D> for EmulatedTransport<D> {
 
     fn virtual_clocks(&self) -> Option<Arc<Clocks>> {
         Some(self.clocks.clone())
+    }
+
+    fn ranks(&self) -> usize {
+        self.clocks.ranks()
+    }
+
+    fn rank_of(&self, ep: usize) -> usize {
+        if ep < self.senders.len().saturating_sub(2) {
+            self.clocks.rank_of(ep)
+        } else {
+            0
+        }
+    }
+
+    fn apply_placement(&self, _version: u64, rank_of: &[u32]) {
+        // one process: the coordinator applies it before the step's commands leave
+        self.clocks.apply_placement(rank_of);
     }
 }

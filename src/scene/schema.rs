@@ -64,7 +64,7 @@ pub struct Scene {
 /// `[decomposition]`: the Voronoi decomposition of the parallel runtime. Every key is
 /// optional; a CLI flag of the same name (`--cells`, `--threads`, `--decomposition` for
 /// `mode`, `--sigma`, `--balance-every`, `--balance-gain`, `--placement`,
-/// `--checkpoint-every`, `--trace-steps`) overrides it.
+/// `--checkpoint-every`, `--trace-steps`, `--replace`, `--replace-by`) overrides it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DecompositionSpec {
@@ -86,6 +86,46 @@ pub struct DecompositionSpec {
     pub checkpoint_every: Option<u64>,
     /// Steps recorded in trace.json.
     pub trace_steps: Option<u64>,
+    /// Re-placing cells on ranks at balancing steps (several ranks, real or emulated): a
+    /// fraction F in [0, 1) (move cells when the heaviest rank's compute would fall by at
+    /// least F), `true` (the default F = 0.05) or `false` (cells keep their first rank).
+    pub replace: Option<ReplaceSpec>,
+    /// What re-placement weighs a cell by: `compute` (measured compute time, the default) or
+    /// `particles` (its particle count: reproducible moves).
+    pub replace_by: Option<csph_runtime::ReplaceWeight>,
+}
+
+/// The `decomposition.replace` key: a threshold or on/off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ReplaceSpec {
+    /// `true`: the default threshold; `false`: never re-place.
+    Switch(bool),
+    /// The threshold fraction.
+    Threshold(f64),
+}
+
+impl ReplaceSpec {
+    /// The runtime's setting: `None` = never.
+    pub fn threshold(self) -> Option<f64> {
+        match self {
+            ReplaceSpec::Switch(true) => csph_runtime::DecompositionConfig::default().replace,
+            ReplaceSpec::Switch(false) => None,
+            ReplaceSpec::Threshold(f) => Some(f),
+        }
+    }
+}
+
+/// Parses `--replace`: `off`, `on` or a fraction in [0, 1).
+pub fn parse_replace(s: &str) -> Result<Option<f64>, String> {
+    match s {
+        "off" | "false" => Ok(None),
+        "on" | "true" => Ok(ReplaceSpec::Switch(true).threshold()),
+        _ => match s.parse::<f64>() {
+            Ok(f) if (0.0..1.0).contains(&f) => Ok(Some(f)),
+            _ => Err(format!("'{s}': expected off, on or a fraction in [0, 1)")),
+        },
+    }
 }
 
 /// Parses a placement (`grid`, `crowded:F`); the error says what is expected.
@@ -359,6 +399,14 @@ fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), Scen
     }
     if let Some(p) = &d.placement {
         parse_placement(p).map_err(|e| c.fail("decomposition.placement", e))?;
+    }
+    if let Some(ReplaceSpec::Threshold(f)) = d.replace
+        && !(0.0..1.0).contains(&f)
+    {
+        return Err(c.fail(
+            "decomposition.replace",
+            format!("must be true, false or a fraction in [0, 1), got {f}"),
+        ));
     }
     Ok(())
 }
