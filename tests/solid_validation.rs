@@ -267,3 +267,45 @@ fn elastic_plates_bounce_apart_at_a_free_contact() {
         "flyer {vf}, target {vt}"
     );
 }
+
+/// A free elastic ring breathing (bench/ring_breathing.toml, spacing 0.2, on the polar
+/// lattice) keeps its kinetic + elastic strain energy `W = Σ V (p²/2K + S:S/4G)` over one
+/// period. Measured (BENCHMARKS, "Colliding rubber rings"): 95.7 % / 97.9 % / 98.6 % kept at
+/// spacing 0.2 / 0.1 / 0.05 on the polar lattice, 69–71 % on the carved square lattice at
+/// every spacing. The 92 % bound leaves room for the coarse run and fails the staircase loss.
+#[test]
+fn breathing_ring_keeps_its_energy_on_the_polar_lattice() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("bench")
+        .join("ring_breathing.toml");
+    let set = ["lattice.spacing=0.2", "lattice.kind=polar"].map(String::from);
+    let loaded = load_scene(&path, &set).expect("scene loads");
+    let o = run_loaded(
+        &loaded,
+        &RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    let s = &o.snapshot;
+    let (m, rho, p) = (
+        s.scalar("m").expect("m"),
+        s.scalar("rho").expect("rho"),
+        s.scalar("p").expect("p"),
+    );
+    let stress = &s.tensors.iter().find(|(n, _)| n == "stress").expect("stress").1;
+    let (g, k) = (3.5778e6, 1.6260e7);
+    let mut kinetic_elastic = 0.0;
+    for i in 0..s.v.len() {
+        let v2: f64 = s.v[i].iter().map(|c| c * c).sum();
+        let t = stress[i];
+        // deviator S = σ + p I; S:S counts the off-diagonal components twice
+        let dev = [t[0] + p[i], t[1] + p[i], t[2] + p[i]];
+        let ss = dev.iter().map(|c| c * c).sum::<f64>() + 2.0 * (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]);
+        kinetic_elastic += 0.5 * m[i] * v2 + m[i] / rho[i] * (p[i] * p[i] / (2.0 * k) + ss / (4.0 * g));
+    }
+    let ke0: f64 = m.iter().map(|mi| 0.5 * mi * 100.0 * 100.0).sum();
+    let kept = kinetic_elastic / ke0;
+    assert!((0.92..1.03).contains(&kept), "kept {kept} of the initial energy");
+}

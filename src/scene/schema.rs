@@ -297,6 +297,9 @@ pub enum LatticeKind {
     Cubic,
     /// Close-packed rows, alternate rows shifted by half a spacing (2D only).
     Hexagonal,
+    /// Concentric rings about the centre of each sphere region (2D only; discs and rings get
+    /// a smooth, staircase-free surface); other shapes use the square lattice.
+    Polar,
 }
 
 /// `[lattice]`: the base particle lattice.
@@ -962,10 +965,15 @@ impl Scene {
 
         // Lattice.
         c.positive("lattice.spacing", self.lattice.spacing)?;
-        if self.lattice.kind == LatticeKind::Hexagonal && dim != 2 {
+        if self.lattice.kind != LatticeKind::Cubic && dim != 2 {
+            let name = if self.lattice.kind == LatticeKind::Hexagonal {
+                "hexagonal"
+            } else {
+                "polar"
+            };
             return Err(c.fail(
                 "lattice.kind",
-                format!("\"hexagonal\" is for dimension = 2 only, got dimension = {dim}"),
+                format!("\"{name}\" is for dimension = 2 only, got dimension = {dim}"),
             ));
         }
 

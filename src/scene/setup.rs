@@ -12,6 +12,14 @@
 //!   an even row count on a periodic y axis), alternate rows shifted by half a spacing
 //!   (sites at `x = min + (i + 1/4) dx` and `min + (i + 3/4) dx`, so every row keeps `n`
 //!   sites inside the box).
+//! * the polar lattice (2D) lays a sphere region (disc or ring) out on concentric rings about
+//!   its centre: `n_r = round((R − R_in)/h)` rings of width `dr = (R − R_in)/n_r` at radii
+//!   `r_k = R_in + (k + 1/2) dr`, ring k with `n_k = max(1, round(2π r_k / h))` sites at
+//!   angles `(j + s_k) 2π/n_k` (`s_k` = 0 or 1/2 on alternate rings), each of mass
+//!   `rho 2π r_k dr / n_k`: the region's mass is exact and its surfaces are smooth circles,
+//!   not the staircase a carved square lattice leaves (whose corners concentrate the stress
+//!   of a stretched ring; BENCHMARKS, "Colliding rubber rings"). Other shapes use the square
+//!   lattice.
 //!
 //! Every particle carries `m = rho * cell volume` of its lattice, so the density comes out
 //! right. A site that lies in the (closed) shape of an earlier region is skipped: **earlier
@@ -196,6 +204,24 @@ impl SiteLattice {
     }
 }
 
+/// Calls `f(site, area)` for the sites of the polar lattice (module docs) of the 2D ring
+/// `r_in ≤ |x − center| ≤ radius` with spacing `h` (every site lies strictly inside).
+fn polar_sites(center: [f64; 2], radius: f64, r_in: f64, h: f64, f: &mut impl FnMut([f64; 3], f64)) {
+    let two_pi = std::f64::consts::TAU;
+    let n_r = ((radius - r_in) / h).round().max(1.0) as usize;
+    let dr = (radius - r_in) / n_r as f64;
+    for k in 0..n_r {
+        let r = r_in + (k as f64 + 0.5) * dr;
+        let n = (two_pi * r / h).round().max(1.0) as usize;
+        let shift = if k % 2 == 1 { 0.5 } else { 0.0 };
+        let area = two_pi * r * dr / n as f64;
+        for j in 0..n {
+            let phi = (j as f64 + shift) * two_pi / n as f64;
+            f([center[0] + r * phi.cos(), center[1] + r * phi.sin(), 0.0], area);
+        }
+    }
+}
+
 /// Volume of the unit ball in `dim` dimensions, over that of its bounding cube.
 fn ball_fill_fraction(dim: usize) -> f64 {
     match dim {
@@ -278,20 +304,36 @@ pub fn build_particles(
         for (a, &c) in region.velocity.iter().take(dim).enumerate() {
             v0[a] = c;
         }
-        let mass = region.rho * lattice.cell_volume;
         let earlier = &scene.regions[..ri];
         let start = out.len();
-        lattice.for_each_site(|x| {
+        let mut add = |x: [f64; 3], volume: f64| {
             if !region.shape.contains(&x, dim) || earlier.iter().any(|r| r.shape.contains(&x, dim)) {
                 return;
             }
             out.x.push(x);
             out.v.push(v0);
-            out.m.push(mass);
+            out.m.push(region.rho * volume);
             out.rho.push(region.rho);
             out.e.push(uniform_e);
             out.material.push(material_tag);
-        });
+        };
+        match (&region.shape, scene.lattice.kind) {
+            (
+                Shape::Sphere {
+                    center,
+                    radius,
+                    inner_radius,
+                },
+                LatticeKind::Polar,
+            ) => polar_sites(
+                [center[0], center[1]],
+                *radius,
+                inner_radius.unwrap_or(0.0),
+                scene.lattice.spacing * region.spacing_scale,
+                &mut add,
+            ),
+            _ => lattice.for_each_site(|x| add(x, lattice.cell_volume)),
+        }
         if out.len() == start {
             return Err(fail(
                 &key,
@@ -517,6 +559,27 @@ mod tests {
         assert_eq!(e.kind(), ErrorKind::Setup);
         assert_eq!(e.site().key, "regions[1]");
         assert!(e.site().line > 0, "{e}");
+    }
+
+    #[test]
+    fn polar_ring_has_exact_mass_and_a_smooth_surface() {
+        let mut sites = Vec::new();
+        polar_sites([1.0, -2.0], 4.0, 3.0, 0.1, &mut |x, a| sites.push((x, a)));
+        let area: f64 = sites.iter().map(|s| s.1).sum();
+        let exact = std::f64::consts::PI * (16.0 - 9.0);
+        assert!((area - exact).abs() < 1e-12 * exact, "{area} vs {exact}");
+        // 10 rings of width 0.1; the outermost at r = 3.95, the innermost at 3.05
+        let r: Vec<f64> = sites
+            .iter()
+            .map(|(x, _)| ((x[0] - 1.0).powi(2) + (x[1] + 2.0).powi(2)).sqrt())
+            .collect();
+        let (lo, hi) = r.iter().fold((f64::MAX, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!((lo - 3.05).abs() < 1e-12 && (hi - 3.95).abs() < 1e-12, "{lo} {hi}");
+        assert!(sites.iter().all(|s| s.0[2] == 0.0));
+        // a full disc: every site inside, mass exact
+        let mut disc = 0.0;
+        polar_sites([0.0, 0.0], 1.0, 0.0, 0.1, &mut |_, a| disc += a);
+        assert!((disc - std::f64::consts::PI).abs() < 1e-12);
     }
 
     #[test]
