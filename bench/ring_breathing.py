@@ -4,7 +4,7 @@ Kinetic + elastic strain energy is conserved by the continuum; the rest of the i
 energy is what the scheme dissipated. Prints, per resolution and snapshot, KE, elastic W and
 dissipated energy as fractions of the initial kinetic energy.
 
-    python3 bench/ring_breathing.py [--csph target/release/csph] [--spacings 0.2,0.1,0.05]
+    python3 bench/ring_breathing.py [--csph target/release/csph] [--spacings 0.2,0.1,0.05] [--set KEY=VALUE ...]
 """
 import argparse
 import glob
@@ -35,13 +35,15 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--csph", default="target/release/csph")
     ap.add_argument("--spacings", default="0.2,0.1,0.05")
+    ap.add_argument("--set", action="append", default=[], help="extra scene KEY=VALUE")
     ap.add_argument("--out", default="out/ring_breathing")
     a = ap.parse_args()
     scene = os.path.join(os.path.dirname(__file__), "ring_breathing.toml")
     print("spacing  t        KE/KE0   W/KE0    dissipated/KE0")
     for dx in a.spacings.split(","):
         out = f"{a.out}/dx{dx}"
-        subprocess.run([a.csph, "run", scene, "--out", out, "--set", f"lattice.spacing={dx}"],
+        extra = [x for kv in a.set for x in ("--set", kv)]
+        subprocess.run([a.csph, "run", scene, "--out", out, "--set", f"lattice.spacing={dx}"] + extra,
                        check=True, capture_output=True)
         ke0 = None
         for f in sorted(glob.glob(out + "/snap_*.vtu")):

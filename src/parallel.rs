@@ -304,7 +304,6 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let eos = ctx.eos.clone();
     let w2 = walls.clone();
     let (art_eps, art_dp) = (scene.method.artificial_stress, scene.lattice.spacing);
-    let hourglass = scene.method.hourglass;
     tracing::info!(scene = %origin, particles = n_particles, cells = decomposition.cells, threads = decomposition.threads, "parallel run starts");
     let distribution = match &ctx.opts.emulate {
         Some(e) => {
@@ -324,8 +323,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         move || {
             let mut st = Stepper::<D, K, S>::new(kernel, scheme, config, eos.clone(), domain, w2.clone())?
                 .with_solids(solids.clone())?
-                .with_artificial_stress(art_eps, art_dp)?
-                .with_hourglass(hourglass)?;
+                .with_artificial_stress(art_eps, art_dp)?;
             st.walls = w2.clone();
             Ok(st)
         },

@@ -335,7 +335,6 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut stepper = Stepper::<D, K, S>::new(kernel, scheme, config, ctx.eos.clone(), domain, walls)?
         .with_solids(solids)
         .and_then(|st| st.with_artificial_stress(scene.method.artificial_stress, scene.lattice.spacing))
-        .and_then(|st| st.with_hourglass(scene.method.hourglass))
         .map_err(|e| anyhow!("{origin}: {e}"))?;
     stepper
         .initialise(&mut parts)

@@ -190,19 +190,6 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         Ok(self)
     }
 
-    /// Turns on the hourglass control of bonded solid pairs with coefficient `alpha` (≥ 0;
-    /// 0 = off; solid scenes only, no effect on fluids): see `scheme::solid`
-    /// (Ganzenmüller, CMAME 286 (2015) 87, in rate form).
-    pub fn with_hourglass(mut self, alpha: f64) -> Result<Self, PhysicsError> {
-        if !(alpha.is_finite() && alpha >= 0.0) {
-            return Err(PhysicsError::Config(format!(
-                "hourglass control needs alpha >= 0, got {alpha}"
-            )));
-        }
-        self.mats.hourglass = alpha;
-        Ok(self)
-    }
-
     /// Whether the scene declared solid models (the store then carries the solid block).
     pub fn has_solids(&self) -> bool {
         !self.solids.is_empty()

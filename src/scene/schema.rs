@@ -207,11 +207,6 @@ pub struct Method {
     /// 2001); default 0 (off); >= 0. The reference spacing is `lattice.spacing`.
     #[serde(default)]
     pub artificial_stress: f64,
-    /// Hourglass control of bonded solid pairs, coefficient α (rate form of Ganzenmüller,
-    /// CMAME 286 (2015) 87: a pair closing faster than the particles' affine velocity fields
-    /// predict gets α Z̄ times that rate as extra contact pressure); default 0 (off); >= 0.
-    #[serde(default)]
-    pub hourglass: f64,
 }
 
 /// Keys of `[method]` used by csph only.
@@ -258,7 +253,6 @@ impl Default for Method {
             av_beta: default_av_beta(),
             skin: default_skin(),
             artificial_stress: 0.0,
-            hourglass: 0.0,
         }
     }
 }
@@ -1306,7 +1300,6 @@ impl Scene {
         }
         c.non_negative("method.av_alpha", m.av_alpha)?;
         c.non_negative("method.artificial_stress", m.artificial_stress)?;
-        c.non_negative("method.hourglass", m.hourglass)?;
         c.non_negative("method.av_beta", m.av_beta)
     }
 }

@@ -51,10 +51,6 @@ pub struct MaterialTable {
     pub artificial_stress: f64,
     /// The initial particle spacing Δp of the artificial stress.
     pub artificial_stress_dp: f64,
-    /// Hourglass-control coefficient α (0: off; solid scenes only): bonded pairs add
-    /// `α Z̄ δ̇` to their contact pressure, `δ̇` the rate at which the pair closes faster than
-    /// the particles' affine velocity fields predict (see `solid.rs`).
-    pub hourglass: f64,
 }
 
 impl MaterialTable {
@@ -68,7 +64,6 @@ impl MaterialTable {
             free_contact: vec![false; eos.len()],
             artificial_stress: 0.0,
             artificial_stress_dp: 0.0,
-            hourglass: 0.0,
         }
     }
 }

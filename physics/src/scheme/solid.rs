@@ -113,7 +113,6 @@ fn solid_pair<const D: usize, S: PairScheme<D>>(
     inv_r: f64,
     g: &Vector<D>,
     art: Option<Matrix<D>>,
-    hg: Option<(&Matrix<D>, &Matrix<D>, f64)>,
 ) -> Option<SolidRates<D>> {
     let e = dx * (-inv_r);
     // both sides present the pair-averaged deviatoric normal stress (see the module docs)
@@ -121,14 +120,9 @@ fn solid_pair<const D: usize, S: PairScheme<D>>(
     let sn_bar = normal_component(&s_bar, &e);
     si.p -= sn_bar;
     sj.p -= sn_bar;
-    let mut contact = scheme.contact(&si, &sj, &e, r)?;
+    let contact = scheme.contact(&si, &sj, &e, r)?;
     if cut && contact.p < 0.0 {
         return None;
-    }
-    if let (Some((li, lj, alpha)), false) = (hg, cut) {
-        contact.p += hourglass_pressure(li, lj, &si, &sj, &e, r, alpha);
-        // a viscous term of α times the pair impedance: the signal speed grows by 1 + α
-        contact.vsig *= 1.0 + alpha;
     }
     let inv_rho_ij = 1.0 / (si.rho * sj.rho);
     // σ* G with σ* = S̄ − (P* + eᵀS̄e) I; a cut pair carries the normal contact stress only
@@ -156,76 +150,6 @@ fn solid_pair<const D: usize, S: PairScheme<D>>(
         lv_j: dvj * g.transpose() * (2.0 / si.rho),
         vsig: contact.vsig,
     })
-}
-
-/// The hourglass-control pressure of a bonded pair (see [`affine_gradients`]): the rate at
-/// which the pair closes faster than the particles' affine velocity fields predict,
-/// `δ̇ = r eᵀ L̄ e − (v_j − v_i)·e` with `L̄ = (L_i + L_j)/2`, times `α` and the mean
-/// longitudinal impedance `Z̄ = (ρ_i c_i + ρ_j c_j)/2`.
-#[inline(always)]
-fn hourglass_pressure<const D: usize>(
-    li: &Matrix<D>,
-    lj: &Matrix<D>,
-    si: &PairSide<D>,
-    sj: &PairSide<D>,
-    e: &Vector<D>,
-    r: f64,
-    alpha: f64,
-) -> f64 {
-    let l_bar = (li + lj) * 0.5;
-    let predicted = r * normal_component(&l_bar, e);
-    let actual = (sj.v - si.v).dot(e);
-    alpha * 0.5 * (si.rho * si.c + sj.rho * sj.c) * (predicted - actual)
-}
-
-/// The linearly exact velocity gradient of every own particle over its **bonded** own
-/// neighbours, `L_i = [Σ V_j (v_j − v_i) ⊗ ∇W] [Σ V_j (x_j − x_i) ⊗ ∇W]⁻¹` (identity moment
-/// matrix where it is singular), for the hourglass control.
-///
-/// Rate form of Ganzenmüller's hourglass control (CMAME 286 (2015) 87; the updated-
-/// Lagrangian variant penalises the difference between a pair's actual relative velocity and
-/// the one predicted by the particles' velocity gradients, as in Wu, Zhang & Hu's
-/// generalised non-hourglass formulation, arXiv:2409.11474): a particle-scale zigzag is
-/// invisible to `L` (the classic SPH zero-energy mode) but not to the pair's relative
-/// velocity. Cut pairs are left out, so the other body at a free contact does not enter.
-fn affine_gradients<const D: usize, K: Kernel>(
-    kernel: &K,
-    mats: &MaterialTable,
-    parts: &Particles<D>,
-    failed: &[bool],
-    pairs: &[[u32; 2]],
-) -> Vec<Matrix<D>> {
-    let n = parts.len();
-    let mut a = vec![Matrix::<D>::zeros(); n];
-    let mut mom = vec![Matrix::<D>::zeros(); n];
-    for &[i, j] in pairs {
-        let (i, j) = (i as usize, j as usize);
-        let Some((dx, _, _, grad_w, _)) = pair_geometry(kernel, &parts.x[i], &parts.x[j], parts.h[i], parts.h[j])
-        else {
-            continue;
-        };
-        let (mi_t, mj_t) = (parts.material[i] as usize, parts.material[j] as usize);
-        if failed[i] || failed[j] || bond_broken(mats, mi_t, mj_t, parts.rho[i], parts.rho[j]) {
-            continue;
-        }
-        let (vol_i, vol_j) = (parts.m[i] / parts.rho[i], parts.m[j] / parts.rho[j]);
-        // ∇_j W_ji = −∇_i W_ij and x_i − x_j = dx: both particles get the same outer products
-        let dv = (parts.v[j] - parts.v[i]) * grad_w.transpose();
-        let dxo = (-dx) * grad_w.transpose();
-        a[i] += dv * vol_j;
-        a[j] += dv * vol_i;
-        mom[i] += dxo * vol_j;
-        mom[j] += dxo * vol_i;
-    }
-    a.iter()
-        .zip(&mom)
-        .map(|(a, m)| {
-            // as the kernel correction: blend to the raw sum where the moments degenerate
-            let (det, inv) = super::det_and_inverse(m);
-            let w = super::correction_weight(det);
-            a * (Matrix::<D>::identity() + (inv - Matrix::<D>::identity()) * w)
-        })
-        .collect()
 }
 
 /// `f^n` with `f = W(r, h)/W(Δp, h)`, n = 4.
@@ -278,12 +202,6 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     } else {
         Vec::new()
     };
-    let alpha = mats.hourglass;
-    let l_hg = if alpha > 0.0 {
-        affine_gradients(kernel, mats, parts, &sf.failed, pairs)
-    } else {
-        Vec::new()
-    };
     let mut dvdt = std::mem::take(&mut parts.dvdt);
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
@@ -303,8 +221,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         let cut = fi || fj || bond_broken(mats, mi_t, mj_t, parts.rho[i], parts.rho[j]);
         let si = failed_side(super::own_side(parts, mats, i, S::RECONSTRUCTS), fi);
         let sj = failed_side(super::own_side(parts, mats, j, S::RECONSTRUCTS), fj);
-        let hg = (alpha > 0.0).then(|| (&l_hg[i], &l_hg[j], alpha));
-        let Some(out) = solid_pair(scheme, si, sj, &s2[i], &s2[j], cut, &dx, r, inv_r, &g, art, hg) else {
+        let Some(out) = solid_pair(scheme, si, sj, &s2[i], &s2[j], cut, &dx, r, inv_r, &g, art) else {
             continue;
         };
         let (mi, mj) = (parts.m[i], parts.m[j]);
@@ -381,7 +298,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         let si = failed_side(super::own_side(parts, mats, i, S::RECONSTRUCTS), fi);
         let sk = failed_side(super::halo_side(halo, mats, k, S::RECONSTRUCTS), fk);
         let s_k = halo.s.get(k).unwrap_or(&zero);
-        let Some(out) = solid_pair(scheme, si, sk, &s2[i], s_k, cut, &dx, r, inv_r, &g, art, None) else {
+        let Some(out) = solid_pair(scheme, si, sk, &s2[i], s_k, cut, &dx, r, inv_r, &g, art) else {
             continue;
         };
         let mk = halo.m[k];
