@@ -144,3 +144,23 @@ if mode=='f':
     print(f"(f) 2 ranks: predicted {m['emu2_shm']*1e3:.2f} vs measured {m['mpi2']*1e3:.2f} ms/step: error {m['emu2_shm']/m['mpi2']-1:+.1%}")
     print(f"(f) 1 thread: predicted {m['emu1_ideal']*1e3:.2f} vs measured {m['thr1']*1e3:.2f}: error {m['emu1_ideal']/m['thr1']-1:+.1%}; 2 threads: predicted {m['emu2_ideal']*1e3:.2f} vs measured {m['thr2']*1e3:.2f}: error {m['emu2_ideal']/m['thr2']-1:+.1%}")
     print(f"(f) speed-up 1 -> 2: predicted {m['emu1_ideal']/m['emu2_ideal']:.2f}, measured threads {m['thr1']/m['thr2']:.2f}, measured ranks {m['thr1']/m['mpi2']:.2f}")
+if mode=='r':
+    # re-placing cells on ranks (issue 4): the jet scene on P emulated ranks with C cells
+    # (several per rank); static generators (the work drifts between ranks as the jets form)
+    # and balance mode, each with re-placement off and on (default threshold 0.05)
+    P=int(os.environ.get('EMU_P','8')); C=int(os.environ.get('EMU_C','64'))
+    spacing=os.environ.get('EMU_SPACING','3.5e-6')
+    rows=[]
+    for dm in [['static'],['balance','--sigma','0.5']]:
+        for rep in ['off','0.05']:
+            s,st,ld,em=emu(['inputs/jet_groove.toml','--set',f'lattice.spacing={spacing}','--cells',str(C),'--emulate-ranks',str(P),'--threads','2','--decomposition']+dm+['--balance-every','5','--replace',rep,'--trace-steps','0'], f'out/bench_runtime/r{dm[0]}{rep}')
+            ri=[float(r['rank_imbalance']) for r in ld]
+            half=ri[len(ri)//2:]
+            row=dict(mode=dm[0], replace=rep, particles=s['n_particles'], steps=s['steps'], ms_per_step=em['time_per_step_s']*1e3,
+                     ms_first=em['time_per_step_first_s']*1e3, ms_last=em['time_per_step_last_s']*1e3,
+                     compute_first=em['compute_share_first'], compute_last=em['compute_share_last'],
+                     rank_imbalance_second_half=statistics.median(half) if half else 0.0, moves=em.get('moves',0), moved_mb=em.get('moved_bytes',0)/1e6)
+            rows.append(row)
+            print(f"(r) {dm[0]:8s} replace {rep:5s}: {s['n_particles']} particles, {s['steps']} steps; {row['ms_per_step']:.3f} ms/step (first tenth {row['ms_first']:.3f}, last tenth {row['ms_last']:.3f}); compute share {row['compute_first']:.3f} -> {row['compute_last']:.3f}; rank imbalance (median, second half) {row['rank_imbalance_second_half']:.3f}; {row['moves']} cell moves, {row['moved_mb']:.1f} MB", flush=True)
+    with open(os.path.join(ROOT,'bench','replacement_jet.csv'),'w') as f:
+        w=csv.DictWriter(f, fieldnames=list(rows[0].keys())); w.writeheader(); w.writerows(rows)

@@ -429,6 +429,8 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
             output::write_atomic(dir.path("ranks.csv"), em.ranks_csv().as_bytes())?;
             let mut js = emulation_summary(em);
             js["rank_of"] = serde_json::to_value(&em.rank_of)?;
+            js["moves"] = serde_json::to_value(em.moves)?;
+            js["moved_bytes"] = serde_json::to_value(em.moved_bytes)?;
             output::write_atomic(
                 dir.path("emulation.json"),
                 serde_json::to_string_pretty(&js)?.as_bytes(),

@@ -224,4 +224,26 @@ fn bad_decomposition_key_names_file_line_and_key() {
     let msg = stderr(&o);
     assert!(msg.contains("decomposition.sigma") && msg.contains("1.3"), "{msg}");
     assert!(msg.contains(&format!(":{}:", line_of(&path, "sigma = 1.3"))), "{msg}");
+    // the re-placement threshold is a fraction in [0, 1), in the scene and on the CLI
+    let path = sod_variant("bad_replace", |t| t + "\n[decomposition]\ncells = 4\nreplace = 1.5\n");
+    let o = csph(&["check", path.to_str().expect("utf8")]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(msg.contains("decomposition.replace") && msg.contains("1.5"), "{msg}");
+    assert!(msg.contains(&format!(":{}:", line_of(&path, "replace = 1.5"))), "{msg}");
+    let sod = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/sod.toml");
+    let out = std::env::temp_dir().join(format!("csph-bad-replace-{}", std::process::id()));
+    let o = csph(&[
+        "run",
+        sod.to_str().expect("utf8"),
+        "--cells",
+        "2",
+        "--out",
+        out.to_str().expect("utf8"),
+        "--replace",
+        "2",
+    ]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(msg.contains("--replace") && msg.contains("[0, 1)"), "{msg}");
 }

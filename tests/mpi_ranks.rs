@@ -118,7 +118,13 @@ fn files(dir: &Path) -> BTreeSet<String> {
 
 /// One scene on 2 ranks against the same decomposition in one process and the single-cell
 /// driver.
-fn same_as_one_process(name: &str, scene: &str, set: &[&str], cells: &str) {
+fn same_as_one_process(name: &str, scene: &str, set: &[&str], cells: &str) -> PathBuf {
+    same_as_one_process_with(name, scene, set, cells, &[])
+}
+
+/// [`same_as_one_process`] with `extra` flags for both decomposed runs; returns the MPI run's
+/// output folder.
+fn same_as_one_process_with(name: &str, scene: &str, set: &[&str], cells: &str, extra: &[&str]) -> PathBuf {
     let dir = scratch(name);
     let (mpi_out, local_out, single_out) = (dir.join("mpi"), dir.join("local"), dir.join("single"));
     let mut args: Vec<String> = vec!["run".into(), scene.into(), "--quiet".into()];
@@ -134,11 +140,12 @@ fn same_as_one_process(name: &str, scene: &str, set: &[&str], cells: &str) {
         a
     };
     let mut m = mpirun();
-    m.args(["-np", "2", csph()]).args(with(&mpi_out, &["--cells", cells]));
+    let decomposed: Vec<&str> = ["--cells", cells].iter().chain(extra).copied().collect();
+    m.args(["-np", "2", csph()]).args(with(&mpi_out, &decomposed));
     let o = run_with_limit(m, Duration::from_secs(180));
     assert!(o.status.success(), "mpirun -np 2 failed\n{}", text(&o));
     let local = Command::new(csph())
-        .args(with(&local_out, &["--cells", cells]))
+        .args(with(&local_out, &decomposed))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("RUST_LOG", "warn")
         .output()
@@ -168,11 +175,89 @@ fn same_as_one_process(name: &str, scene: &str, set: &[&str], cells: &str) {
     // one result line on stdout: rank 1 prints nothing
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(stdout.matches("particle-steps/s").count(), 1, "{}", text(&o));
+    mpi_out
 }
 
 #[test]
 fn sod_on_two_ranks_matches_one_process() {
     same_as_one_process("sod", "inputs/sod.toml", &["lattice.spacing=0.01", "t_end=0.08"], "4");
+}
+
+#[test]
+fn cells_that_move_between_ranks_change_no_number() {
+    // Noh 2D in flow mode: the cells follow the matter inwards and their particle counts
+    // drift apart; re-placed by particle count (reproducible) whenever the bisection
+    // changes, cells move between the two ranks with their whole state, and the result is
+    // still bitwise that of one process (where nothing moves)
+    let out = same_as_one_process_with(
+        "moves",
+        "inputs/noh2d.toml",
+        &["lattice.spacing=0.02", "t_end=0.1"],
+        "6",
+        &[
+            "--decomposition",
+            "flow",
+            "--balance-every",
+            "2",
+            "--replace",
+            "0",
+            "--replace-by",
+            "particles",
+        ],
+    );
+    let (h, rows) = read_csv(&out.join("load.csv"));
+    let col = h.iter().position(|c| c == "moved").expect("a moved column");
+    let moved: f64 = rows.iter().map(|r| r[col]).sum();
+    assert!(moved > 0.0, "no cell moved between the ranks: {rows:?}");
+}
+
+#[test]
+fn a_run_resumed_under_mpi_equals_the_uninterrupted_run() {
+    let dir = scratch("resume");
+    let (whole, ck) = (dir.join("whole"), dir.join("ck"));
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "run",
+            "inputs/sedov2d.toml",
+            "--quiet",
+            "--set",
+            "lattice.spacing=0.025",
+            "--set",
+            "t_end=0.01",
+            "--cells",
+            "4",
+            "--decomposition",
+            "flow",
+            "--balance-every",
+            "3",
+            "--checkpoint-every",
+            "7",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    for out in [&whole, &ck] {
+        let mut m = mpirun();
+        m.args(["-np", "2", csph()]).args(args(out));
+        let o = run_with_limit(m, Duration::from_secs(180));
+        assert!(o.status.success(), "mpirun -np 2 run failed\n{}", text(&o));
+    }
+    assert!(ck.join("checkpoint.bin").exists(), "no checkpoint written");
+    // the second run's folder holds its last checkpoint; resuming it on 2 ranks redoes the
+    // steps after it and rewrites final.csv
+    std::fs::remove_file(ck.join("final.csv")).expect("final.csv");
+    let mut m = mpirun();
+    m.args(["-np", "2", csph(), "resume", &ck.display().to_string()]);
+    let o = run_with_limit(m, Duration::from_secs(180));
+    assert!(o.status.success(), "mpirun -np 2 resume failed\n{}", text(&o));
+    // bitwise: the checkpoint step is a rebuild step in both runs
+    let d = max_diff(&whole.join("final.csv"), &ck.join("final.csv"));
+    assert_eq!(d, 0.0, "resumed under MPI differs from the uninterrupted run by {d:e}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(stdout.matches("particle-steps/s").count(), 1, "{}", text(&o));
 }
 
 #[test]

@@ -90,3 +90,50 @@ fn a_slow_network_is_charged() {
     assert!(ts >= 3e-3, "slow network: {ts:e} s per step");
     assert!(tf < 3e-3, "ideal network: {tf:e} s per step");
 }
+
+/// Noh 2D in flow mode on 6 cells and 2 emulated ranks: the cells follow the matter inwards,
+/// their particle counts drift apart, and the coordinator re-places them by particle count
+/// (reproducible moves) whenever the bisection changes.
+fn noh_replaced(replace: Option<f64>) -> ParallelOutcome {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/noh2d.toml");
+    let set = ["lattice.spacing=0.02", "t_end=0.1", "output.snapshot_every=0"].map(String::from);
+    let loaded = load_scene(&path, &set).expect("scene loads");
+    let opts = ParallelOptions {
+        run: RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+        decomposition: DecompositionConfig {
+            cells: 6,
+            mode: csph_runtime::Mode::Flow,
+            balance_every: 2,
+            replace,
+            replace_by: csph_runtime::ReplaceWeight::Particles,
+            ..Default::default()
+        },
+        halo_delay: None,
+        emulate: Some(Emulation {
+            ranks: 2,
+            network: NetworkModel::parse("ib-hdr").expect("network"),
+        }),
+    };
+    run_parallel_loaded(&loaded, &opts).expect("run")
+}
+
+#[test]
+fn replacing_cells_moves_them_between_ranks_and_changes_no_number() {
+    let moved = noh_replaced(Some(0.0));
+    let kept = noh_replaced(None);
+    let em = moved.emulation.as_ref().expect("report");
+    assert!(em.moves > 0, "no cell moved: {:?}", moved.load_rows);
+    assert!(em.moved_bytes > 0, "the moves were not charged");
+    let rows_moved: usize = moved.load_rows.iter().map(|r| r.moved).sum();
+    assert_eq!(rows_moved, em.moves, "load.csv and the emulator disagree on the moves");
+    assert_eq!(kept.emulation.as_ref().expect("report").moves, 0);
+    assert_ne!(em.rank_of, kept.emulation.as_ref().expect("report").rank_of);
+    // where a cell runs is not physics: bitwise the same particles
+    let (a, b) = (&moved.outcome.snapshot, &kept.outcome.snapshot);
+    assert_eq!(a.x, b.x, "positions differ");
+    assert_eq!(a.v, b.v, "velocities differ");
+    assert_eq!(a.scalar("e"), b.scalar("e"), "energies differ");
+}
