@@ -399,6 +399,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         if D == 1 && scene.output.profiles {
             output::csv::write_profile_csv(dir.path("profile_final.csv"), &snap)?;
         }
+        output::write_damage_map(dir.root(), &snap)?;
         summary.write_json(dir.path("summary.json"))?;
         output::write_atomic(
             dir.path("trace.json"),

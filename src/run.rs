@@ -487,6 +487,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         }
         probes.record(&parts, t, true);
         probes.write(dir)?;
+        output::write_damage_map(dir.root(), &snap)?;
         summary.write_json(dir.path("summary.json"))?;
     }
     tracing::info!(steps, wall_s, "run finished");

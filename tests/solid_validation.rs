@@ -151,6 +151,9 @@ fn aluminium_spall_pullback_and_plane() {
         },
     )
     .expect("run");
+    // the damage map of the end state (1D: damage against x) is written beside final.csv
+    let png = std::fs::read(out.join("damage.png")).expect("damage.png written");
+    assert!(png.starts_with(b"\x89PNG"), "damage.png is not a PNG");
     let (header, rows) = csph::output::csv::read_particles_csv(out.join("probe_free_surface.csv")).expect("probe csv");
     let col = |name: &str| header.iter().position(|h| h == name).expect("column");
     let (ti, vi) = (col("t"), col("vx"));
@@ -308,4 +311,37 @@ fn breathing_ring_keeps_its_energy_on_the_polar_lattice() {
     let ke0: f64 = m.iter().map(|mi| 0.5 * mi * 100.0 * 100.0).sum();
     let kept = kinetic_elastic / ke0;
     assert!((0.92..1.03).contains(&kept), "kept {kept} of the initial energy");
+}
+
+/// B4C impactor on B4C/LiF (inputs/b4c_lif.toml, coarse): JH-2 damage accumulates with plastic
+/// strain in the coupled solver (`D += Δε_p/ε_p^f`), so every B4C particle that flowed
+/// plastically carries damage, damage stays in [0, 1], the LiF window (no strength law)
+/// carries none, and the damage map is written.
+#[test]
+fn jh2_damage_accumulates_where_b4c_flows() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/b4c_lif.toml");
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("b4c_damage");
+    let _ = std::fs::remove_dir_all(&out);
+    let loaded = load_scene(&path, &["lattice.spacing=4e-5".to_string()]).expect("scene");
+    run_loaded(
+        &loaded,
+        &RunOptions {
+            out: out.clone(),
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    let (header, rows) = csph::output::csv::read_particles_csv(out.join("final.csv")).expect("final csv");
+    let col = |name: &str| header.iter().position(|h| h == name).expect("column");
+    let (d, ep, mat) = (col("damage"), col("eps_p"), col("material"));
+    let flowed: Vec<&Vec<f64>> = rows.iter().filter(|r| r[ep] > 0.0).collect();
+    assert!(flowed.len() > 10, "the impact must exceed the HEL somewhere");
+    assert!(flowed.iter().all(|r| r[d] > 0.0), "plastic flow without JH-2 damage");
+    assert!(
+        rows.iter().all(|r| (0.0..=1.0).contains(&r[d])),
+        "damage outside [0, 1]"
+    );
+    // material 2 is the LiF window: no strength law, no damage
+    assert!(rows.iter().filter(|r| r[mat] == 2.0).all(|r| r[d] == 0.0));
+    assert!(out.join("damage.png").exists());
 }

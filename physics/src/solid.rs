@@ -141,6 +141,8 @@ pub fn kick<const D: usize>(table: &SolidTable, p: &mut Particles<D>, s_half: &[
             st.s = s;
             st.eps_p += d_eps;
             st.temperature += d_t;
+            // damage the strength law carries itself (JH-2); a separate damage law follows
+            model.accumulate_damage(&mut st, p.p[i], d_eps);
             step = StrengthStep {
                 delta_eps_p: d_eps,
                 strain_rate: eq_rate,

@@ -53,6 +53,77 @@ pub const REQUIRED_SCALARS: [&str; 5] = ["rho", "p", "e", "m", "h"];
 /// Component suffixes of a symmetric tensor, in the order [`Snapshot::tensors`] stores them.
 pub const TENSOR_COMPONENTS: [&str; 6] = ["xx", "yy", "zz", "xy", "yz", "zx"];
 
+/// Writes `damage.png` for a snapshot that carries a "damage" field (scenes with a damage
+/// or strength model): in 1D damage against position, in 2D the particles coloured by damage
+/// on a fixed 0–1 scale, in 3D the same for the particles of the mid-plane slice
+/// `|z − z_mid| ≤ h/2` (h the median smoothing length). Returns whether it wrote one (no
+/// damage field, or an empty slice: nothing written).
+pub fn write_damage_map(dir: &Path, snap: &Snapshot) -> Result<bool, OutputError> {
+    let Some(d) = snap.scalar("damage") else {
+        return Ok(false);
+    };
+    let path = dir.join("damage.png");
+    let title = format!("damage at t = {:.4e}", snap.time);
+    match snap.dim {
+        1 => {
+            let mut points: Vec<(f64, f64)> = snap.x.iter().zip(d).map(|(x, &v)| (x[0], v)).collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let spec = plot::PlotSpec {
+                title,
+                x_label: "x".into(),
+                y_label: "damage".into(),
+                series: vec![plot::Series {
+                    name: String::new(),
+                    points,
+                    style: plot::SeriesStyle::Points,
+                }],
+                ..Default::default()
+            };
+            plot::line_plot(&path, &spec)?;
+        }
+        2 => {
+            let xs: Vec<f64> = snap.x.iter().map(|x| x[0]).collect();
+            let ys: Vec<f64> = snap.x.iter().map(|x| x[1]).collect();
+            plot::scatter_2d(
+                &path,
+                &title,
+                &xs,
+                &ys,
+                d,
+                plot::ColourMode::ContinuousRange { min: 0.0, max: 1.0 },
+            )?;
+        }
+        _ => {
+            let (zlo, zhi) = snap.x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x[2]), b.max(x[2]))
+            });
+            let mut h: Vec<f64> = snap.scalar("h").map(|h| h.to_vec()).unwrap_or_default();
+            h.sort_by(f64::total_cmp);
+            let half = h.get(h.len() / 2).copied().unwrap_or(0.0) / 2.0;
+            let mid = (zlo + zhi) / 2.0;
+            let keep: Vec<usize> = (0..snap.x.len())
+                .filter(|&i| (snap.x[i][2] - mid).abs() <= half)
+                .collect();
+            if keep.is_empty() {
+                return Ok(false);
+            }
+            let xs: Vec<f64> = keep.iter().map(|&i| snap.x[i][0]).collect();
+            let ys: Vec<f64> = keep.iter().map(|&i| snap.x[i][1]).collect();
+            let vs: Vec<f64> = keep.iter().map(|&i| d[i]).collect();
+            let title = format!("{title}, slice z = {mid:.4e}");
+            plot::scatter_2d(
+                &path,
+                &title,
+                &xs,
+                &ys,
+                &vs,
+                plot::ColourMode::ContinuousRange { min: 0.0, max: 1.0 },
+            )?;
+        }
+    }
+    Ok(true)
+}
+
 /// A copy of the particle state at one instant, decoupled from the physics store.
 #[derive(Clone, Debug, Default)]
 pub struct Snapshot {
@@ -447,6 +518,44 @@ pub(crate) fn test_snapshot(dim: usize, n: usize) -> Snapshot {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn snapshot(dim: usize, n: usize, damage: bool) -> Snapshot {
+        let x: Vec<[f64; 3]> = (0..n)
+            .map(|i| [(i % 4) as f64, ((i / 4) % 4) as f64, (i / 16) as f64])
+            .collect();
+        let mut s = Snapshot {
+            dim,
+            time: 1e-6,
+            x,
+            v: vec![[0.0; 3]; n],
+            ..Default::default()
+        };
+        s.scalars.push(("h".into(), vec![1.0; n]));
+        if damage {
+            s.scalars
+                .push(("damage".into(), (0..n).map(|i| (i % 3) as f64 / 2.0).collect()));
+        }
+        s
+    }
+
+    #[test]
+    fn damage_map_is_written_for_damage_fields_only() {
+        let dir = test_dir("damage_map");
+        // no damage field (a fluid scene): nothing written
+        assert!(!write_damage_map(&dir, &snapshot(2, 16, false)).expect("no map"));
+        assert!(!dir.join("damage.png").exists());
+        for dim in 1..=3 {
+            let _ = fs::remove_file(dir.join("damage.png"));
+            // 3D: 4 × 4 × 4 lattice, h = 1: the slice |z − 1.5| ≤ 0.5 holds the layers z = 1, 2
+            let n = if dim == 3 { 64 } else { 16 };
+            assert!(
+                write_damage_map(&dir, &snapshot(dim, n, true)).expect("map"),
+                "dim {dim}"
+            );
+            let png = fs::read(dir.join("damage.png")).expect("damage.png");
+            assert!(png.starts_with(b"\x89PNG"), "dim {dim}: not a PNG");
+        }
+    }
 
     #[test]
     fn write_atomic_replaces_content_and_leaves_no_temporary() {

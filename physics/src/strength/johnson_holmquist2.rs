@@ -212,18 +212,24 @@ impl Strength for JohnsonHolmquist2 {
         -self.tensile_strength * (1.0 - state.damage.clamp(0.0, 1.0))
     }
 
-    /// The shared update, then damage: `D += Δε_p/ε_p^f(p)`, capped at 1.
+    /// Damage: `D += Δε_p/ε_p^f(p)`, capped at 1.
     #[inline]
-    fn update(&self, state: &mut SolidState, l: &Matrix3<f64>, p: f64, rho: f64, dt: f64) -> StrengthStep {
-        let step = hypoelastic_update(self, state, l, p, rho, dt);
-        if step.delta_eps_p > 0.0 {
+    fn accumulate_damage(&self, state: &mut SolidState, p: f64, delta_eps_p: f64) {
+        if delta_eps_p > 0.0 {
             let eps_f = self.fracture_strain(p);
             state.damage = if eps_f > 0.0 {
-                (state.damage + step.delta_eps_p / eps_f).min(1.0)
+                (state.damage + delta_eps_p / eps_f).min(1.0)
             } else {
                 1.0
             };
         }
+    }
+
+    /// The shared update, then damage.
+    #[inline]
+    fn update(&self, state: &mut SolidState, l: &Matrix3<f64>, p: f64, rho: f64, dt: f64) -> StrengthStep {
+        let step = hypoelastic_update(self, state, l, p, rho, dt);
+        self.accumulate_damage(state, p, step.delta_eps_p);
         step
     }
 }

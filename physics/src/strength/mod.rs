@@ -213,6 +213,11 @@ pub trait Strength {
         SolidState::default()
     }
 
+    /// Damage the law accumulates itself after a plastic increment `delta_eps_p` at pressure
+    /// `p` (JH-2: `D += Δε_p/ε_p^f(p)`); nothing for laws without intrinsic damage. Called by
+    /// [`Self::update`] and by the coupled solid kick, which does its own radial return.
+    fn accumulate_damage(&self, _state: &mut SolidState, _p: f64, _delta_eps_p: f64) {}
+
     /// Advance `state` by `dt` under the (3×3-embedded) velocity gradient `l` at pressure `p`
     /// and density `rho`: Jaumann/Hughes–Winget rotation, elastic trial, radial return, plastic
     /// heating. A failed particle keeps `s = 0` and does nothing else.
@@ -632,6 +637,15 @@ impl Strength for StrengthModel {
             StrengthModel::ElasticPlastic(m) => m.initial_state(),
             StrengthModel::JohnsonCook(m) => m.initial_state(),
             StrengthModel::JohnsonHolmquist2(m) => m.initial_state(),
+        }
+    }
+
+    #[inline]
+    fn accumulate_damage(&self, state: &mut SolidState, p: f64, delta_eps_p: f64) {
+        match self {
+            StrengthModel::ElasticPlastic(m) => m.accumulate_damage(state, p, delta_eps_p),
+            StrengthModel::JohnsonCook(m) => m.accumulate_damage(state, p, delta_eps_p),
+            StrengthModel::JohnsonHolmquist2(m) => m.accumulate_damage(state, p, delta_eps_p),
         }
     }
 
