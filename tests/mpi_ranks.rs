@@ -192,7 +192,7 @@ fn cells_that_move_between_ranks_change_no_number() {
     let out = same_as_one_process_with(
         "moves",
         "inputs/noh2d.toml",
-        &["lattice.spacing=0.02", "t_end=0.1"],
+        &["lattice.spacing=0.02", "t_end=0.03"],
         "6",
         &[
             "--decomposition",

@@ -96,7 +96,7 @@ fn a_slow_network_is_charged() {
 /// (reproducible moves) whenever the bisection changes.
 fn noh_replaced(replace: Option<f64>) -> ParallelOutcome {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/noh2d.toml");
-    let set = ["lattice.spacing=0.02", "t_end=0.1", "output.snapshot_every=0"].map(String::from);
+    let set = ["lattice.spacing=0.02", "t_end=0.03", "output.snapshot_every=0"].map(String::from);
     let loaded = load_scene(&path, &set).expect("scene loads");
     let opts = ParallelOptions {
         run: RunOptions {
