@@ -351,6 +351,21 @@ where
         }
     }
 
+    /// The cell's whole state, about to take `command`, as it moves to another rank.
+    fn adoption(&self, command: StepCommand<D>) -> Adoption<D> {
+        Adoption {
+            cell: self.id,
+            time: self.time,
+            generator: self.generator,
+            rebuilds: self.stepper.stats.rebuilds,
+            steps: self.stepper.stats.steps,
+            failures: self.stepper.failures,
+            gradients: self.p.grad.is_some(),
+            particles: ParticleBatch::of(&self.p),
+            command,
+        }
+    }
+
     /// Hands the cell to its new rank (MPI): the whole state and the step it is about to
     /// take go to the new rank's host, its timeline so far to the writer.
     fn move_away(&mut self, cmd: &StepCommand<D>) -> Result<(), String> {
@@ -365,17 +380,7 @@ where
         let mut command = cmd.clone();
         command.snapshot = None;
         command.checkpoint = false;
-        let a = Adoption {
-            cell: self.id,
-            time: self.time,
-            generator: self.generator,
-            rebuilds: self.stepper.stats.rebuilds,
-            steps: self.stepper.stats.steps,
-            failures: self.stepper.failures,
-            gradients: self.p.grad.is_some(),
-            particles: ParticleBatch::of(&self.p),
-            command,
-        };
+        let a = self.adoption(command);
         let trace = std::mem::take(&mut self.trace);
         if !trace.is_empty() {
             self.send(self.writer, Message::Trace(trace))?;
@@ -388,17 +393,7 @@ where
     /// network and its clock goes on at its new rank.
     fn move_emulated(&mut self, cmd: &StepCommand<D>, to_rank: usize) -> Result<(), String> {
         let t = self.stamp();
-        let msg = Message::Adopt(Box::new(Adoption {
-            cell: self.id,
-            time: self.time,
-            generator: self.generator,
-            rebuilds: self.stepper.stats.rebuilds,
-            steps: self.stepper.stats.steps,
-            failures: self.stepper.failures,
-            gradients: self.p.grad.is_some(),
-            particles: ParticleBatch::of(&self.p),
-            command: cmd.clone(),
-        }));
+        let msg = Message::Adopt(Box::new(self.adoption(cmd.clone())));
         let bytes = encoded_len(&msg).map_err(|e| format!("cell {}: {e}", self.id))?;
         if let Some(c) = self.clock.as_mut() {
             c.charge();

@@ -290,11 +290,8 @@ impl<const D: usize> Transport<D> for EmulatedTransport<D> {
     }
 
     fn rank_of(&self, ep: usize) -> usize {
-        if ep < self.senders.len().saturating_sub(2) {
-            self.clocks.rank_of(ep)
-        } else {
-            0
-        }
+        // the coordinator and the writer (past the cells) are on rank 0
+        self.clocks.rank_of(ep)
     }
 
     fn apply_placement(&self, _version: u64, rank_of: &[u32]) {
