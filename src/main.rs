@@ -55,6 +55,10 @@ struct DecompositionArgs {
     /// Steps recorded in trace.json [200].
     #[arg(long)]
     trace_steps: Option<u64>,
+    /// Fan-out of the tree that carries commands, reports and rebuild rounds between the
+    /// coordinator and the cells (0: flat, every cell talks to the coordinator) [16].
+    #[arg(long)]
+    tree_fanout: Option<usize>,
     /// Re-placing cells on ranks at balancing steps (MPI or emulated ranks): `off`, `on`, or
     /// a fraction F in [0, 1): move cells when the heaviest rank's compute would fall by at
     /// least F [0.05].
@@ -133,6 +137,7 @@ impl DecompositionArgs {
                 (None, Some(w)) => w,
                 (None, None) => defaults.replace_by,
             },
+            tree_fanout: self.tree_fanout.or(spec.tree_fanout).unwrap_or(defaults.tree_fanout),
         }))
     }
 }

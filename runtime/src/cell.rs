@@ -36,10 +36,11 @@ use crate::emulate::ActorClock;
 use crate::geometry::{GeneratorGrid, Link, link_needs};
 use crate::message::{
     Adoption, Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch, StepCommand,
-    StepReport, TraceEvent,
+    StepReport, Topology, TraceEvent,
 };
 use crate::probe::{ProbeSample, ProbeSpec, best_sample};
 use crate::transport::{Envelope, Receiver, Transport, encoded_len};
+use crate::tree::Tree;
 
 /// The receivers and steppers of the cells that are not on this process now (MPI): a cell
 /// that moves away leaves its own here, and the host that adopts a cell takes them.
@@ -120,6 +121,8 @@ pub(crate) struct Cell<const D: usize, K: Kernel, S: PairScheme<D>, T: Transport
     pub pool: Option<Arc<Pool<D, K, S, T::Rx>>>,
     /// The run's probes (a candidate for each is reported when a command asks).
     pub probes: Arc<Vec<ProbeSpec<D>>>,
+    /// The combining tree of commands, reports and rebuild rounds.
+    pub tree: Tree,
 }
 
 impl<const D: usize, K, S, T> Cell<D, K, S, T>
@@ -176,6 +179,7 @@ where
             self_images0,
             pool: None,
             probes: Arc::new(Vec::new()),
+            tree: Tree::new(n_cells, 0),
             clock,
             booked_to: 0.0,
         }
@@ -425,6 +429,14 @@ where
             let latency = (Instant::now() - sent).as_secs_f64();
             self.step = cmd.step;
             self.book("await command", Cat::Wait, t0);
+            if cmd.placement.is_none() {
+                // down the tree (a re-placing command reaches every cell directly)
+                let t = self.stamp();
+                for child in self.tree.children(self.id) {
+                    self.send(child, Message::Step(cmd.clone()))?;
+                }
+                self.book("forward command", Cat::Exchange, t);
+            }
             if let Some(k) = cmd.snapshot {
                 self.send_frame(FramePurpose::Snapshot(k))?;
             }
@@ -470,6 +482,7 @@ where
                 None => (now.wall - last_report.wall).as_secs_f64(),
             };
             let report = StepReport {
+                cell: self.id as u32,
                 step: cmd.step,
                 dt,
                 rebuild,
@@ -488,9 +501,28 @@ where
                 ..now
             };
             (self.compute_s, self.wait_s, self.exchange_s) = (0.0, 0.0, 0.0);
-            self.send(self.coordinator, Message::Report(report))?;
-            // the report's sending belongs to the next report's books
-            self.book("report to coordinator", Cat::Exchange, now);
+            // the subtree's reports, merging and sending belong to the next report's books
+            let step = cmd.step;
+            let mut batch = vec![report];
+            let kids = self.tree.children(self.id);
+            let mut t = now;
+            if !kids.is_empty() {
+                let got = self
+                    .collect(
+                        kids.len(),
+                        |m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)),
+                    )
+                    .await?;
+                self.book("await subtree reports", Cat::Wait, now);
+                t = self.stamp();
+                for env in got {
+                    if let Message::Reports(v) = env.msg {
+                        batch.extend(v);
+                    }
+                }
+            }
+            self.send(self.tree.parent(self.id), Message::Reports(batch))?;
+            self.book("report up the tree", Cat::Exchange, t);
             if cmd.step > 0 {
                 self.time += cmd.dt;
             }
@@ -785,9 +817,21 @@ where
     async fn rebuild_phase(&mut self, step: u64, gens: &[Vector<D>]) -> Result<(), String> {
         let t = self.stamp();
         let g = self.generator;
-        let h_max = self.p.h.iter().cloned().fold(0.0, f64::max);
+        let mut h_max = self.p.h.iter().cloned().fold(0.0, f64::max);
         self.book("geometry", Cat::Compute, t);
-        self.send(self.coordinator, Message::Geometry(GeometryReport { h_max }))?;
+        let kids = self.tree.children(self.id);
+        let parent = self.tree.parent(self.id);
+        if !kids.is_empty() {
+            let t = self.stamp();
+            let got = self.collect(kids.len(), |m| matches!(m, Message::Geometry(_))).await?;
+            self.book("await subtree h_max", Cat::Wait, t);
+            for env in got {
+                if let Message::Geometry(r) = env.msg {
+                    h_max = h_max.max(r.h_max);
+                }
+            }
+        }
+        self.send(parent, Message::Geometry(GeometryReport { h_max }))?;
         let t = self.stamp();
         let mut got = self.collect(1, |m| matches!(m, Message::Band(_))).await?;
         self.book("await band", Cat::Wait, t);
@@ -798,22 +842,56 @@ where
         else {
             return Err(format!("cell {}: expected the halo band", self.id));
         };
-        // where each particle goes, and the links that takes (before the particles move)
         let t = self.stamp();
+        for child in kids.clone() {
+            self.send(child, Message::Band(band))?;
+        }
+        // where each particle goes, and the links that takes (before the particles move)
         let grid = GeneratorGrid::new(gens, &self.domain);
-        let (targets, needs) = link_needs(self.id, &self.p.x, &grid, band);
+        let (targets, mut needs) = link_needs(self.id, &self.p.x, &grid, band);
         self.book("link needs", Cat::Compute, t);
-        self.send(self.coordinator, Message::Needs(needs))?;
+        if !kids.is_empty() {
+            let t = self.stamp();
+            let got = self.collect(kids.len(), |m| matches!(m, Message::Needs(_))).await?;
+            self.book("await subtree needs", Cat::Wait, t);
+            for env in got {
+                if let Message::Needs(v) = env.msg {
+                    needs.extend(v);
+                }
+            }
+        }
+        self.send(parent, Message::Needs(needs))?;
         let t = self.stamp();
         let mut got = self.collect(1, |m| matches!(m, Message::Topology(_))).await?;
         self.book("await links", Cat::Wait, t);
         let Some(Envelope {
-            msg: Message::Topology(topo),
+            msg: Message::Topology(all),
             ..
         }) = got.pop()
         else {
             return Err(format!("cell {}: expected links", self.id));
         };
+        // keep this cell's links, pass the rest down
+        let t = self.stamp();
+        let mut mine = None;
+        let mut down: Vec<Vec<(u32, Topology<D>)>> = kids.clone().map(|_| Vec::new()).collect();
+        for (c, topo) in all {
+            if c as usize == self.id {
+                mine = Some(topo);
+            } else if let Some(child) = self.tree.child_towards(self.id, c as usize) {
+                down[child - kids.start].push((c, topo));
+            } else {
+                return Err(format!(
+                    "step {step}, cell {}: links of cell {c}, not in its subtree",
+                    self.id
+                ));
+            }
+        }
+        for (child, v) in kids.clone().zip(down) {
+            self.send(child, Message::Topology(v))?;
+        }
+        self.book("pass links down", Cat::Exchange, t);
+        let topo = mine.ok_or_else(|| format!("step {step}, cell {}: no links for this cell", self.id))?;
         self.links = topo.links;
         self.band = topo.band;
         let n_links = self.links.len();

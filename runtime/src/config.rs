@@ -94,6 +94,10 @@ pub struct DecompositionConfig {
     pub replace: Option<f64>,
     /// What re-placement weighs a cell by.
     pub replace_by: ReplaceWeight,
+    /// Fan-out of the combining tree that carries commands, reports and the rebuild rounds
+    /// between the coordinator and the cells ([`crate::tree`]): ≥ 2, or 0 for a flat tree
+    /// (every cell talks to the coordinator). Results do not depend on it.
+    pub tree_fanout: usize,
 }
 
 impl Default for DecompositionConfig {
@@ -110,6 +114,7 @@ impl Default for DecompositionConfig {
             trace_steps: 200,
             replace: Some(0.05),
             replace_by: ReplaceWeight::Compute,
+            tree_fanout: 16,
         }
     }
 }
@@ -156,6 +161,9 @@ pub enum ConfigError {
     /// Re-placement threshold outside [0, 1).
     #[error("replace = {0}: the fraction by which the heaviest rank must get lighter must be in [0, 1)")]
     BadReplace(f64),
+    /// A tree of fan-out 1 (a chain).
+    #[error("tree_fanout = 1: the combining tree needs a fan-out of at least 2 (0 = flat)")]
+    BadFanout,
 }
 
 impl DecompositionConfig {
@@ -206,6 +214,9 @@ impl DecompositionConfig {
             && !(0.0..1.0).contains(&r)
         {
             return Err(ConfigError::BadReplace(r));
+        }
+        if self.tree_fanout == 1 {
+            return Err(ConfigError::BadFanout);
         }
         Ok(())
     }

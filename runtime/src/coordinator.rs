@@ -23,6 +23,7 @@ use crate::message::{Message, StepCommand, StepReport, Topology};
 use crate::placement;
 use crate::probe::{ProbeSample, ProbeSpec};
 use crate::transport::{Envelope, Receiver, Transport};
+use crate::tree::Tree;
 
 /// One row of `load.csv`: the load of every cell over a balancing window.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -164,6 +165,8 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     pending_placement: Option<Vec<usize>>,
     /// The run's probes.
     probes: Vec<ProbeSpec<D>>,
+    /// The combining tree to the cells.
+    tree: Tree,
 }
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
@@ -189,6 +192,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         state.probe_next.resize(probes.len(), 0.0);
         state.probe_rows.resize(probes.len(), Vec::new());
         Coordinator {
+            tree: Tree::new(config.cells, config.tree_fanout),
             probes,
             rank_of,
             pending_placement: None,
@@ -210,7 +214,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         self.n
     }
 
-    fn send(&self, to: usize, msg: Message<D>) -> Result<(), String> {
+    fn send(&mut self, to: usize, msg: Message<D>) -> Result<(), String> {
+        if let Some(c) = self.clock.as_mut() {
+            // the message leaves after the work done so far
+            c.charge();
+        }
         self.transport
             .send(self.me(), to, msg)
             .map_err(|e| format!("coordinator: {e}"))
@@ -225,46 +233,53 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         let _ = self.transport.release_hosts(self.me());
     }
 
-    /// One message of each cell accepted by `want`, indexed by cell.
+    /// One message accepted by `want` from each of the coordinator's children in the tree,
+    /// in child order.
     async fn gather(&mut self, want: impl Fn(&Message<D>) -> bool) -> Result<Vec<Message<D>>, String> {
-        let mut got: Vec<Option<Message<D>>> = (0..self.n).map(|_| None).collect();
+        let kids = self.tree.children(self.me());
+        let mut got: Vec<Option<Message<D>>> = kids.clone().map(|_| None).collect();
+        let slot = |from: usize| kids.contains(&from).then(|| from - kids.start);
         let mut count = 0;
         let mut k = 0;
         while k < self.pending_msgs.len() {
-            if want(&self.pending_msgs[k].msg)
-                && self.pending_msgs[k].from < self.n
-                && got[self.pending_msgs[k].from].is_none()
-            {
-                let env = self.pending_msgs.remove(k);
-                got[env.from] = Some(env.msg);
-                count += 1;
-            } else {
-                k += 1;
+            let env = &self.pending_msgs[k];
+            match slot(env.from) {
+                Some(i) if want(&env.msg) && got[i].is_none() => {
+                    got[i] = Some(self.pending_msgs.remove(k).msg);
+                    count += 1;
+                }
+                _ => k += 1,
             }
         }
-        while count < self.n {
+        while count < got.len() {
             let env = self.rx.recv().await;
             if let Some(c) = self.clock.as_mut() {
                 c.resume();
             }
             let env = env.ok_or("coordinator: every cell has stopped")?;
-            if let (Some(c), Some(at)) = (self.clock.as_mut(), env.arrival_vt)
-                && env.from < self.n
-                && want(&env.msg)
-            {
-                c.arrive(at);
-            }
             if let Message::Failed(why) = &env.msg {
                 return Err(why.clone());
             }
-            if env.from < self.n && want(&env.msg) && got[env.from].is_none() {
-                got[env.from] = Some(env.msg);
-                count += 1;
-            } else {
-                self.pending_msgs.push(env);
+            match slot(env.from) {
+                Some(i) if want(&env.msg) && got[i].is_none() => {
+                    if let (Some(c), Some(at)) = (self.clock.as_mut(), env.arrival_vt) {
+                        c.arrive(at);
+                    }
+                    got[i] = Some(env.msg);
+                    count += 1;
+                }
+                _ => self.pending_msgs.push(env),
             }
         }
         Ok(got.into_iter().flatten().collect())
+    }
+
+    /// Sends `msg` to the coordinator's children in the tree.
+    fn send_down(&mut self, msg: &Message<D>) -> Result<(), String> {
+        for c in self.tree.children(self.me()) {
+            self.send(c, msg.clone())?;
+        }
+        Ok(())
     }
 
     pub async fn run(mut self) -> Result<CoordOutcome<D>, String> {
@@ -332,15 +347,19 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 }
                 None => None,
             };
-            for c in 0..self.n {
-                let msg = Message::Step(cmd.clone());
-                match &old_rank_of {
-                    Some(old) => self
-                        .transport
-                        .send_to_rank(self.me(), c, old[c], msg)
-                        .map_err(|e| format!("coordinator: {e}"))?,
-                    None => self.send(c, msg)?,
+            match &old_rank_of {
+                // a re-placing command goes to every cell directly, where it is now
+                Some(old) => {
+                    for (c, &rank) in old.iter().enumerate() {
+                        if let Some(clock) = self.clock.as_mut() {
+                            clock.charge();
+                        }
+                        self.transport
+                            .send_to_rank(self.me(), c, rank, Message::Step(cmd.clone()))
+                            .map_err(|e| format!("coordinator: {e}"))?;
+                    }
                 }
+                None => self.send_down(&Message::Step(cmd.clone()))?,
             }
             if cmd.checkpoint {
                 let mut st = self.state.clone();
@@ -365,12 +384,17 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 self.state.rebuilds += 1;
             }
             let step = cmd.step;
-            let reports: Vec<StepReport<D>> = self
-                .gather(|m| matches!(m, Message::Report(r) if r.step == step))
+            let mut reports: Vec<StepReport<D>> = self
+                .gather(|m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)))
                 .await?
                 .into_iter()
-                .filter_map(|m| if let Message::Report(r) = m { Some(r) } else { None })
+                .flat_map(|m| if let Message::Reports(r) = m { r } else { Vec::new() })
                 .collect();
+            // cell order, whatever the tree
+            reports.sort_unstable_by_key(|r| r.cell);
+            if reports.len() != self.n || reports.iter().enumerate().any(|(c, r)| r.cell as usize != c) {
+                return Err(format!("step {step}: the reports do not cover every cell once"));
+            }
             let mut wall = t0.elapsed().as_secs_f64();
             if let Some(c) = &self.clock {
                 let now = c.now();
@@ -422,12 +446,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             }
         }
         let band = self.reach * h_max;
-        if let Some(c) = self.clock.as_mut() {
-            c.charge();
-        }
-        for c in 0..self.n {
-            self.send(c, Message::Band(band))?;
-        }
+        self.send_down(&Message::Band(band))?;
         let got = self.gather(|m| matches!(m, Message::Needs(_))).await?;
         let needs: Vec<_> = got
             .into_iter()
@@ -437,15 +456,22 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             })
             .collect();
         self.state.links = links_from_needs(&self.state.generators, &needs, &self.domain);
-        if let Some(c) = self.clock.as_mut() {
-            c.charge();
-        }
-        for c in 0..self.n {
+        // each child gets the links of its subtree
+        let kids = self.tree.children(self.me());
+        let mut down: Vec<Vec<(u32, Topology<D>)>> = kids.clone().map(|_| Vec::new()).collect();
+        for (c, links) in self.state.links.iter().enumerate() {
+            let child = self
+                .tree
+                .child_towards(self.me(), c)
+                .ok_or_else(|| format!("coordinator: cell {c} is not in the tree"))?;
             let topo = Topology {
-                links: self.state.links[c].clone(),
+                links: links.clone(),
                 band,
             };
-            self.send(c, Message::Topology(topo))?;
+            down[child - kids.start].push((c as u32, topo));
+        }
+        for (child, v) in kids.zip(down) {
+            self.send(child, Message::Topology(v))?;
         }
         Ok(())
     }

@@ -21,10 +21,11 @@
 //! becomes `s + o`), the interface is free again at `s + g + (k − 1) G`, and the message
 //! arrives at `s + o + (k − 1) G + L + o`. Above the eager limit a rendezvous handshake adds a
 //! round trip `2 (L + o)`. Messages between cells of one rank cost nothing (local channels).
-//! The coordinator's messages stand for collectives (a binomial tree, as `MPI_Bcast` /
-//! `MPI_Reduce` do): from or to the coordinator a message costs `⌈log₂ P⌉` hops of
-//! `L + 2o + k G`, and the coordinator's own clock advances only by the CPU time of its
-//! decisions. Messages to the writer cost the sender `o` and never delay anyone.
+//! Collectives are real messages: commands, reports and the rebuild rounds travel the
+//! coordinator's combining tree ([`crate::tree`]), each hop a point-to-point message charged
+//! as above (the coordinator sits on rank 0), and every actor's clock advances by the CPU
+//! time of its own merging and sending. Messages to the writer cost the sender `o` and never
+//! delay anyone.
 //!
 //! The cells report virtual compute / wait / exchange seconds instead of wall seconds, so the
 //! coordinator's load `L = t_compute / t_total` and the balancer see the emulated machine.
@@ -346,7 +347,6 @@ pub struct Clocks {
     n_cells: usize,
     rank_of: Vec<AtomicUsize>,
     ranks: usize,
-    hops: f64,
     vt: Vec<AtomicF64>,
     rank_state: Vec<Mutex<RankState>>,
     cells_of: RwLock<Vec<Vec<usize>>>,
@@ -361,7 +361,6 @@ impl Clocks {
     /// on rank 0).
     pub fn new(model: NetworkModel, rank_of: Vec<usize>, ranks: usize) -> Self {
         let n = rank_of.len();
-        let hops = (ranks.max(2) as f64).log2().ceil();
         let mut cells_of = vec![Vec::new(); ranks];
         for (c, &r) in rank_of.iter().enumerate() {
             if let Some(v) = cells_of.get_mut(r) {
@@ -372,7 +371,6 @@ impl Clocks {
             cells_of: RwLock::new(cells_of),
             n_cells: n,
             ranks,
-            hops,
             vt: (0..n + 2).map(|_| AtomicF64::default()).collect(),
             rank_state: (0..ranks).map(|_| Mutex::new(RankState::default())).collect(),
             halo_n: (0..n).map(|_| AtomicUsize::new(0)).collect(),
@@ -461,7 +459,7 @@ impl Clocks {
     /// Charges a message of `bytes` bytes sent now by `from` to `to`; returns its virtual
     /// arrival time.
     pub fn charge_send(&self, from: usize, to: usize, bytes: usize) -> f64 {
-        let (coord, writer) = (self.n_cells, self.n_cells + 1);
+        let writer = self.n_cells + 1;
         let t = self.now(from);
         let m = &self.model;
         if to == writer {
@@ -469,14 +467,6 @@ impl Clocks {
                 self.set(from, t + m.overhead_s);
             }
             return t;
-        }
-        if from == coord || to == coord {
-            // a collective: ⌈log₂ P⌉ tree hops; the sender pays its overhead once
-            if from != coord {
-                self.set(from, t + m.overhead_s);
-            }
-            let hop = m.hop_s(bytes);
-            return t + if self.ranks > 1 { self.hops * hop } else { 0.0 };
         }
         let (rf, rt) = (self.rank(from), self.rank(to));
         if rf == rt {
@@ -686,7 +676,7 @@ mod tests {
         // same rank: free
         let t = clocks.now(1);
         assert_eq!(clocks.charge_send(1, 2, 10_000), t);
-        // to the coordinator: one tree hop for two ranks
+        // to the coordinator (on rank 0): a point-to-point message
         let t0 = clocks.now(1);
         let a = clocks.charge_send(1, 3, 100);
         assert!((a - (t0 + m.hop_s(100))).abs() < 1e-15);

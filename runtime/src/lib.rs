@@ -35,6 +35,7 @@ pub mod output;
 pub mod placement;
 pub mod probe;
 pub mod transport;
+pub mod tree;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -60,7 +61,7 @@ use crate::message::{Message, ParticleBatch, TraceEvent};
 use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receiver, Transport};
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change).
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]
@@ -580,8 +581,10 @@ where
             cell.time = t_now;
             cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
             cell.probes = probes.clone();
+            cell.tree = tree::Tree::new(n, cfg.tree_fanout);
             handles.push(tokio::spawn(cell.run()));
         }
+        let fanout = cfg.tree_fanout;
         let host_task = host.map(|(mut hrx, pool)| {
             let transport = transport.clone();
             let probes = probes.clone();
@@ -606,6 +609,7 @@ where
                             let mut cell =
                                 cell::Cell::adopt(*a, n, st, transport.clone(), rx, epoch, trace_steps, pool.clone());
                             cell.probes = probes.clone();
+                            cell.tree = tree::Tree::new(n, fanout);
                             adopted.push(tokio::spawn(cell.run()));
                         }
                         Message::Done => break,

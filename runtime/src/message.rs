@@ -259,6 +259,8 @@ pub struct StepCommand<const D: usize> {
 /// What a cell reports at the end of every step.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StepReport<const D: usize> {
+    /// The reporting cell.
+    pub cell: u32,
     /// Step just finished.
     pub step: u64,
     /// Largest stable next step of this cell (∞ when empty).
@@ -348,20 +350,23 @@ pub struct TraceEvent {
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub enum Message<const D: usize> {
-    /// Coordinator → cell: the next step.
+    /// Coordinator → cell: the next step, down the tree ([`crate::tree`]); a command that
+    /// re-places cells on ranks goes to every cell directly.
     Step(StepCommand<D>),
-    /// Coordinator → cell (rebuild steps): neighbour links and halo band.
-    Topology(Topology<D>),
+    /// Coordinator → cell (rebuild steps), down the tree ([`crate::tree`]): neighbour links
+    /// and halo band of every cell of the receiver's subtree, by cell.
+    Topology(Vec<(u32, Topology<D>)>),
     /// Coordinator → everyone: stop now (another actor failed).
     Abort(String),
-    /// Cell → coordinator: end-of-step report.
-    Report(StepReport<D>),
-    /// Cell → coordinator (rebuild steps): h_max.
+    /// Cell → its parent in the tree: the end-of-step reports of the sender's subtree.
+    Reports(Vec<StepReport<D>>),
+    /// Cell → its parent (rebuild steps): the largest h_max of the sender's subtree.
     Geometry(GeometryReport),
-    /// Coordinator → cell (rebuild steps): the halo band `reach_factor · h_max` (global).
+    /// Coordinator → cell, down the tree (rebuild steps): the halo band
+    /// `reach_factor · h_max` (global).
     Band(f64),
-    /// Cell → coordinator (rebuild steps): the links its particles need
-    /// ([`crate::geometry::link_needs`]).
+    /// Cell → its parent (rebuild steps): the links the particles of the sender's subtree
+    /// need ([`crate::geometry::link_needs`]).
     Needs(Vec<crate::geometry::LinkNeed<D>>),
     /// Cell → coordinator: a phase failed (bad particle state, ...).
     Failed(String),
@@ -454,7 +459,7 @@ impl<const D: usize> Message<D> {
             Message::Step(_) => "step",
             Message::Topology(_) => "topology",
             Message::Abort(_) => "abort",
-            Message::Report(_) => "report",
+            Message::Reports(_) => "reports",
             Message::Geometry(_) => "geometry",
             Message::Band(_) => "band",
             Message::Needs(_) => "needs",

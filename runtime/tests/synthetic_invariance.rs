@@ -206,3 +206,55 @@ fn invariance_1d_periodic() {
         &[1, 4, 16],
     );
 }
+
+/// The coordinator's combining tree only changes who merges the reports: the run (every
+/// particle, the totals, the generators moved by the balancer) is bitwise the same for a
+/// flat tree, a binary one, fan-out 3 and the default, with rebuilds and moving generators.
+#[test]
+fn the_tree_fanout_changes_no_number() {
+    let (k, s) = (CubicSpline, Csph::<Acoustic, 1, true>::new(Acoustic, Limiter::Minmod));
+    let p0 = cloud::<2>(24, false);
+    let mut first: Option<csph_runtime::RunResult<2>> = None;
+    for fanout in [0, 2, 3, 16] {
+        let config = DecompositionConfig {
+            cells: 23,
+            threads: 2,
+            // flow: generators follow the matter (balance would follow measured timings)
+            mode: Mode::Flow,
+            balance_every: 3,
+            placement: Placement::Grid,
+            tree_fanout: fanout,
+            ..Default::default()
+        };
+        let spec = RunSpec {
+            config,
+            domain: domain::<2>(true),
+            t_end: 0.05,
+            snapshot_every: 0.0,
+            halo_delay: None,
+            checkpoint_path: None,
+            probes: Vec::new(),
+        };
+        let res = run(
+            &spec,
+            Start::Fresh(p0.clone()),
+            move || Ok(stepper::<2, _, _>(k, s, true)),
+            Box::new(NoOutput),
+        )
+        .expect("parallel run");
+        assert!(res.rebuilds >= 3, "fan-out {fanout}: only {} rebuilds", res.rebuilds);
+        match &first {
+            None => first = Some(res),
+            Some(f) => {
+                assert_eq!(f.steps, res.steps, "fan-out {fanout}");
+                assert_eq!(f.final_state.particles, res.final_state.particles, "fan-out {fanout}");
+                assert_eq!(f.generators, res.generators, "fan-out {fanout}");
+                assert_eq!(
+                    format!("{:?}", f.end_totals),
+                    format!("{:?}", res.end_totals),
+                    "fan-out {fanout}"
+                );
+            }
+        }
+    }
+}

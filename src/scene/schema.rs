@@ -93,6 +93,9 @@ pub struct DecompositionSpec {
     /// What re-placement weighs a cell by: `compute` (measured compute time, the default) or
     /// `particles` (its particle count: reproducible moves).
     pub replace_by: Option<csph_runtime::ReplaceWeight>,
+    /// Fan-out of the tree that carries commands, reports and rebuild rounds between the
+    /// coordinator and the cells (≥ 2, or 0: flat). Results do not depend on it.
+    pub tree_fanout: Option<usize>,
 }
 
 /// The `decomposition.replace` key: a threshold or on/off.
@@ -409,6 +412,9 @@ fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), Scen
     }
     if let Some(p) = &d.placement {
         parse_placement(p).map_err(|e| c.fail("decomposition.placement", e))?;
+    }
+    if d.tree_fanout == Some(1) {
+        return Err(c.fail("decomposition.tree_fanout", "must be >= 2 (or 0: flat), got 1"));
     }
     if let Some(ReplaceSpec::Threshold(f)) = d.replace
         && !(0.0..1.0).contains(&f)
