@@ -131,17 +131,23 @@ if mode=='f':
         return statistics.median(float(r['wall_s']) for r in st[1:])
     res={}
     for rep in range(3):
+        print(f"(f) rep {rep} starts, load: {open('/proc/loadavg').read().strip()}", flush=True)
         for k,f in [('mpi2',lambda: real_mpi('out/bench_runtime/f_mpi2')),
                     ('emu2_shm',lambda: emulated(2,'custom,L=0.15,o=0.3,g=0.1,bw=2,eager=4096','out/bench_runtime/f_emu2')),
+                    # session 6: the model before serialisation was charged, and with the
+                    # progress thread's share of each rank's core (EMU_PROGRESS, 0.17)
+                    ('emu2_shm_noenc',lambda: emulated(2,'custom,L=0.15,o=0.3,g=0.1,bw=2,eager=4096,encode=0','out/bench_runtime/f_emu2n')),
+                    ('emu2_shm_prog',lambda: emulated(2,'custom,L=0.15,o=0.3,g=0.1,bw=2,eager=4096,progress='+os.environ.get('EMU_PROGRESS','0.17'),'out/bench_runtime/f_emu2p')),
                     ('thr1',lambda: real_threads(1,'out/bench_runtime/f_thr1')),
                     ('thr2',lambda: real_threads(2,'out/bench_runtime/f_thr2')),
                     ('emu1_ideal',lambda: emulated(1,'ideal','out/bench_runtime/f_emu1')),
                     ('emu2_ideal',lambda: emulated(2,'ideal','out/bench_runtime/f_emu2i'))]:
             res.setdefault(k,[]).append(f())
-        print(f"(f) rep {rep}: " + ", ".join(f"{k} {v[-1]*1e3:.2f} ms/step" for k,v in res.items()), flush=True)
+        print(f"(f) rep {rep}: " + ", ".join(f"{k} {v[-1]*1e3:.2f} ms/step" for k,v in res.items()) + f"; load after: {open('/proc/loadavg').read().strip()}", flush=True)
     m={k:statistics.median(v) for k,v in res.items()}
     print("(f) medians (ms/step, median step of each run, median of 3 runs): " + ", ".join(f"{k} {v*1e3:.2f}" for k,v in m.items()))
     print(f"(f) 2 ranks: predicted {m['emu2_shm']*1e3:.2f} vs measured {m['mpi2']*1e3:.2f} ms/step: error {m['emu2_shm']/m['mpi2']-1:+.1%}")
+    print(f"(f) 2 ranks, serialisation not charged (encode=0, sessions 1-5): predicted {m['emu2_shm_noenc']*1e3:.2f}: error {m['emu2_shm_noenc']/m['mpi2']-1:+.1%}; with progress={os.environ.get('EMU_PROGRESS','0.17')}: predicted {m['emu2_shm_prog']*1e3:.2f}: error {m['emu2_shm_prog']/m['mpi2']-1:+.1%}")
     print(f"(f) 1 thread: predicted {m['emu1_ideal']*1e3:.2f} vs measured {m['thr1']*1e3:.2f}: error {m['emu1_ideal']/m['thr1']-1:+.1%}; 2 threads: predicted {m['emu2_ideal']*1e3:.2f} vs measured {m['thr2']*1e3:.2f}: error {m['emu2_ideal']/m['thr2']-1:+.1%}")
     print(f"(f) speed-up 1 -> 2: predicted {m['emu1_ideal']/m['emu2_ideal']:.2f}, measured threads {m['thr1']/m['thr2']:.2f}, measured ranks {m['thr1']/m['mpi2']:.2f}")
 if mode=='r':

@@ -71,7 +71,10 @@ struct DecompositionArgs {
     emulate_ranks: Option<usize>,
     /// Network of the emulated ranks: a preset (ib-hdr, ib-edr, ethernet-10g, shm, ideal),
     /// a preset with changes (`ib-hdr,L=2`) or `custom,L=..,o=..,g=..,bw=..,eager=..`
-    /// (L, o, g in µs; bw in GB/s; eager limit in bytes).
+    /// (L, o, g in µs; bw in GB/s; eager limit in bytes). Messages between ranks are really
+    /// encoded and decoded, and the measured CPU time charged (every network but `ideal`);
+    /// `encode=0` turns that off, `encode=1` on; `progress=F` gives each rank's MPI progress
+    /// thread a share F of its core [0].
     #[arg(long, value_name = "MODEL", default_value = "ib-hdr")]
     network: String,
 }

@@ -26,14 +26,28 @@
 //! `L + 2o + k G`, and the coordinator's own clock advances only by the CPU time of its
 //! decisions. Messages to the writer cost the sender `o` and never delay anyone.
 //!
+//! **Serialisation** ([`NetworkModel::encode`], on for every network but `ideal`; `encode=0`
+//! turns it off): the MPI transport encodes every message to another rank with bincode on
+//! the sending actor's thread and decodes it on the receiving rank's progress thread. The
+//! emulator does the same work — it encodes the message with the same configuration and
+//! header, decodes it and delivers the decoded copy — and charges the measured thread CPU
+//! time: the encoding to the sender's clock (on its rank's core, before the message leaves),
+//! the decoding to the receiving rank's core ([`Clocks::charge_decode`]: the message is
+//! handed over `decode` after its arrival, and the core time is taken from the rank's cells,
+//! as a progress thread on a rank's only core takes it). Messages within a rank cost
+//! nothing, not even the CPU time of sizing them. `progress=F` gives each rank's progress
+//! thread a share `F` of its core: every phase on the core takes `1 / (1 − F)` of its CPU
+//! time (default 0: the progress thread has a spare core).
+//!
 //! The cells report virtual compute / wait / exchange seconds instead of wall seconds, so the
 //! coordinator's load `L = t_compute / t_total` and the balancer see the emulated machine.
 //! The coordinator records per step and per rank the virtual compute, wait and exchange
 //! ([`EmulationReport`]). Approximations: first fit is not an exact replay of a scheduler
 //! (a phase booked early in real time can hold a gap a virtually earlier phase would have
 //! taken; no preemption, as in tokio); the coordinator has no
-//! core of its own to share; serialisation cost is measured by encoding each message once
-//! (as the MPI transport does).
+//! core of its own to share (its encoding advances its own clock); a cell that moves to
+//! another rank pays the LogGP cost of its state, not its serialisation; the progress
+//! thread's polling is the constant share `progress`, not modelled per message.
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};
@@ -55,6 +69,20 @@ pub struct NetworkModel {
     pub gap_per_byte_s: f64,
     /// Messages above this many bytes use the rendezvous protocol.
     pub eager_limit: usize,
+    /// Charge the serialisation of every message between ranks as the MPI transport pays it
+    /// (bincode encoding on the sender, decoding on the receiving rank's core, both measured);
+    /// off: the model of sessions 1–5 (only the LogGP cost). On for every network but `ideal`.
+    #[serde(default = "yes")]
+    pub encode: bool,
+    /// Fraction of each rank's core taken by its MPI progress thread (polling, posting):
+    /// every phase on the core takes `1 / (1 − F)` of its CPU time. 0 (a spare core for the
+    /// progress thread, the default) … < 1.
+    #[serde(default)]
+    pub progress_share: f64,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// A bad `--network` value.
@@ -86,7 +114,7 @@ impl NetworkModel {
             "shm",
             "one node, shared memory (OpenMPI vader; ping-pong on the development box): L 0.15 µs, o 0.3 µs, g 0.1 µs, 2 GB/s, eager 4 KiB",
         ),
-        ("ideal", "no cost at all (compute only)"),
+        ("ideal", "no cost at all (compute only; no serialisation charged)"),
     ];
 
     /// A preset by name (see [`Self::PRESETS`]).
@@ -98,6 +126,8 @@ impl NetworkModel {
             gap_s: g * 1e-6,
             gap_per_byte_s: if gbs > 0.0 { 1.0 / (gbs * 1e9) } else { 0.0 },
             eager_limit: eager,
+            encode: name != "ideal",
+            progress_share: 0.0,
         };
         Some(match name {
             "ib-hdr" => m(1.0, 0.2, 0.1, 24.0, 16 << 10),
@@ -110,7 +140,9 @@ impl NetworkModel {
     }
 
     /// Parses `PRESET`, `PRESET,key=value,...` or `custom,key=value,...` with keys `L`, `o`,
-    /// `g` (µs), `bw` (GB/s) and `eager` (bytes); `custom` starts from zero cost.
+    /// `g` (µs), `bw` (GB/s), `eager` (bytes), `encode` (0 or 1: charge serialisation) and
+    /// `progress` (the progress thread's share of a core, 0 … < 1); `custom` starts from
+    /// zero LogGP cost, with serialisation charged.
     pub fn parse(spec: &str) -> Result<Self, NetworkError> {
         let err = |why: String| NetworkError {
             spec: spec.to_string(),
@@ -122,6 +154,7 @@ impl NetworkModel {
             let mut m = Self::preset("ideal").ok_or_else(|| err("no ideal preset".into()))?;
             m.name = "custom".into();
             m.eager_limit = 16 << 10;
+            m.encode = true;
             m
         } else {
             Self::preset(head).ok_or_else(|| {
@@ -147,9 +180,13 @@ impl NetworkModel {
                 "g" => model.gap_s = x * 1e-6,
                 "bw" => model.gap_per_byte_s = if x > 0.0 { 1.0 / (x * 1e9) } else { 0.0 },
                 "eager" => model.eager_limit = x as usize,
+                "encode" if x == 0.0 || x == 1.0 => model.encode = x == 1.0,
+                "encode" => return Err(err(format!("encode = {v} must be 0 or 1"))),
+                "progress" if x < 1.0 => model.progress_share = x,
+                "progress" => return Err(err(format!("progress = {v} must be < 1 (a share of a core)"))),
                 other => {
                     return Err(err(format!(
-                        "unknown key '{other}' (L, o, g in µs; bw in GB/s; eager in bytes)"
+                        "unknown key '{other}' (L, o, g in µs; bw in GB/s; eager in bytes; encode 0/1; progress 0..1)"
                     )));
                 }
             }
@@ -309,6 +346,14 @@ impl AtomicF64 {
     fn set(&self, v: f64) {
         self.0.store(v.to_bits(), Ordering::Relaxed);
     }
+    fn add(&self, d: f64) {
+        let _ = self.0.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |b| {
+            Some((f64::from_bits(b) + d).to_bits())
+        });
+    }
+    fn take(&self) -> f64 {
+        f64::from_bits(self.0.swap(0, Ordering::Relaxed))
+    }
 }
 
 #[derive(Default)]
@@ -354,6 +399,11 @@ pub struct Clocks {
     own_n: Vec<AtomicUsize>,
     halo_start: Mutex<Option<f64>>,
     report: Mutex<EmulationReport>,
+    /// Per endpoint: thread CPU seconds its actor spent inside the transport on work the
+    /// transport charges itself (or that the real transport does not do); not charged again.
+    cpu_excluded: Vec<AtomicF64>,
+    /// Per endpoint: seconds waited for the core by work charged from the transport.
+    core_wait: Vec<AtomicF64>,
 }
 
 impl Clocks {
@@ -378,6 +428,8 @@ impl Clocks {
             halo_n: (0..n).map(|_| AtomicUsize::new(0)).collect(),
             own_n: (0..n).map(|_| AtomicUsize::new(0)).collect(),
             halo_start: Mutex::new(None),
+            cpu_excluded: (0..n + 2).map(|_| AtomicF64::default()).collect(),
+            core_wait: (0..n + 2).map(|_| AtomicF64::default()).collect(),
             report: Mutex::new(EmulationReport {
                 ranks,
                 cells: n,
@@ -494,6 +546,26 @@ impl Clocks {
         start + m.hop_s(bytes)
     }
 
+    /// The earliest clock of the cells on `rank` (no cell of it will ask for the core
+    /// before); `None` when no cell is there.
+    fn core_horizon(&self, rank: usize) -> Option<f64> {
+        match self.cells_of.read() {
+            Ok(cells_of) => match cells_of.get(rank) {
+                Some(cells) if !cells.is_empty() => {
+                    Some(cells.iter().map(|&c| self.now(c)).fold(f64::INFINITY, f64::min))
+                }
+                _ => None,
+            },
+            Err(_) => None,
+        }
+    }
+
+    /// Seconds `cpu_s` of work take on a rank's core that its progress thread shares.
+    fn on_shared_core(&self, cpu_s: f64) -> f64 {
+        let f = self.model.progress_share;
+        if f > 0.0 && f < 1.0 { cpu_s / (1.0 - f) } else { cpu_s }
+    }
+
     /// Runs `cpu_s` seconds of work of cell `ep` on its rank's core; returns the seconds the
     /// cell waited for the core.
     fn run_on_core(&self, ep: usize, cpu_s: f64) -> f64 {
@@ -502,17 +574,10 @@ impl Clocks {
             self.set(ep, t + cpu_s);
             return 0.0;
         }
+        let cpu_s = self.on_shared_core(cpu_s);
         let rank = self.rank(ep);
-        let horizon = match self.cells_of.read() {
-            Ok(cells_of) => match cells_of.get(rank) {
-                Some(cells) if cells.len() > 1 => {
-                    // no cell of this rank will ask for the core before the earliest clock
-                    Some(cells.iter().map(|&c| self.now(c)).fold(f64::INFINITY, f64::min))
-                }
-                _ => None,
-            },
-            Err(_) => None,
-        };
+        // a rank with one cell books its core too: decoding (`charge_decode`) can hold it
+        let horizon = self.core_horizon(rank);
         let begin = match self.rank_state.get(rank).and_then(|r| r.lock().ok()) {
             Some(mut r) => {
                 if let Some(horizon) = horizon {
@@ -526,6 +591,55 @@ impl Clocks {
         };
         self.set(ep, begin + cpu_s);
         begin - t
+    }
+
+    /// Whether serialisation is charged at all ([`NetworkModel::encode`]).
+    pub fn encodes(&self) -> bool {
+        self.model.encode
+    }
+
+    /// Whether a message from `from` to `to` crosses ranks (the coordinator and the writer
+    /// are on rank 0) and its serialisation is charged ([`NetworkModel::encode`]).
+    pub fn charges_serialisation(&self, from: usize, to: usize) -> bool {
+        self.model.encode && self.rank(from) != self.rank(to)
+    }
+
+    /// `cpu_s` thread CPU seconds that endpoint `ep`'s actor spent in the transport are not
+    /// to be charged to it by its next [`ActorClock::charge`] (the transport charged them
+    /// itself, or the real transport does not do that work).
+    pub fn exclude_cpu(&self, ep: usize, cpu_s: f64) {
+        if let Some(a) = self.cpu_excluded.get(ep) {
+            a.add(cpu_s.max(0.0));
+        }
+    }
+
+    /// The sender `from` encoded a message to another rank in `cpu_s` seconds (as the MPI
+    /// transport does on the sending actor's thread): they run on its rank's core, before
+    /// the message leaves ([`Self::charge_send`] next).
+    pub fn charge_encode(&self, from: usize, cpu_s: f64) {
+        let w = self.run_on_core(from, cpu_s);
+        if let Some(a) = self.core_wait.get(from) {
+            a.add(w);
+        }
+    }
+
+    /// A message to `to` that arrives at `at` takes `cpu_s` seconds to decode on the
+    /// progress thread of `to`'s rank; returns when it is handed over to `to`. The progress
+    /// thread wakes for it and preempts the rank's cells, so it is handed over at `at +
+    /// cpu_s`; the core time it takes is theirs (each rank has one core): it is booked on the
+    /// rank's core in the first gap from `max(at, earliest clock of the rank's cells)` on
+    /// (the core before the earliest clock is spent), which delays the next phase of the
+    /// rank's cells that would have used it.
+    pub fn charge_decode(&self, to: usize, at: f64, cpu_s: f64) -> f64 {
+        let d = self.on_shared_core(cpu_s);
+        let rank = self.rank(to);
+        if let Some(horizon) = self.core_horizon(rank)
+            && let Some(mut r) = self.rank_state.get(rank).and_then(|r| r.lock().ok())
+        {
+            r.busy.retain(|&(_, e)| e > horizon);
+            r.place(at.max(horizon), d);
+        }
+        at + d
     }
 
     /// Records cell `cell`'s own and halo particle counts after a rebuild.
@@ -617,22 +731,34 @@ impl ActorClock {
         self.clocks.now(self.ep)
     }
 
-    /// After an `.await` (the task may continue on another thread): restart the CPU count.
+    /// After an `.await` (the task may continue on another thread): restart the CPU count
+    /// (what the transport excluded since the last mark is dropped with it).
     pub fn resume(&mut self) {
         self.cpu_mark = thread_cpu_s();
+        if let Some(a) = self.clocks.cpu_excluded.get(self.ep) {
+            a.take();
+        }
     }
 
-    /// Moves the clock on by the CPU time used since the last mark.
+    /// Moves the clock on by the CPU time used since the last mark (less what the transport
+    /// charged itself, [`Clocks::exclude_cpu`]).
     pub fn charge(&mut self) {
         let now = thread_cpu_s();
-        let d = (now - self.cpu_mark).max(0.0);
+        let excluded = self
+            .clocks
+            .cpu_excluded
+            .get(self.ep)
+            .map(AtomicF64::take)
+            .unwrap_or(0.0);
+        let d = (now - self.cpu_mark - excluded).max(0.0);
         self.cpu_mark = now;
         self.core_wait += self.clocks.run_on_core(self.ep, d);
     }
 
     /// Seconds waited for the core since the last call.
     pub fn take_core_wait(&mut self) -> f64 {
-        std::mem::take(&mut self.core_wait)
+        let from_transport = self.clocks.core_wait.get(self.ep).map(AtomicF64::take).unwrap_or(0.0);
+        std::mem::take(&mut self.core_wait) + from_transport
     }
 
     /// A message that arrives at virtual time `at` has been taken.
@@ -707,5 +833,62 @@ mod tests {
         // cell 2 has a core of its own
         assert_eq!(clocks.run_on_core(2, 1.0), 0.0);
         assert_eq!(clocks.now(2), 1.0);
+    }
+
+    #[test]
+    fn serialisation_switch_and_progress_share_parse() {
+        assert!(NetworkModel::parse("shm").unwrap().encode);
+        assert!(NetworkModel::parse("custom,L=1").unwrap().encode);
+        assert!(!NetworkModel::parse("ideal").unwrap().encode);
+        assert!(NetworkModel::parse("ideal,encode=1").unwrap().encode);
+        let m = NetworkModel::parse("shm,encode=0,progress=0.2").unwrap();
+        assert!(!m.encode);
+        assert_eq!(m.progress_share, 0.2);
+        assert!(NetworkModel::parse("shm,encode=2").is_err());
+        assert!(NetworkModel::parse("shm,progress=1").is_err());
+        // a report written before the switch existed reads as serialisation on
+        let old =
+            r#"{"name":"shm","latency_s":0.0,"overhead_s":0.0,"gap_s":0.0,"gap_per_byte_s":0.0,"eager_limit":4096}"#;
+        let m: NetworkModel = serde_json::from_str(old).unwrap();
+        assert!(m.encode && m.progress_share == 0.0);
+    }
+
+    #[test]
+    fn decoding_holds_the_core_of_a_one_cell_rank() {
+        let m = NetworkModel::preset("shm").unwrap();
+        let clocks = Clocks::new(m, vec![0, 1], 2);
+        // a message to cell 1 arrives at 1 s and takes 0.5 s to decode: handed over at 1.5 s
+        assert_eq!(clocks.charge_decode(1, 1.0, 0.5), 1.5);
+        // 1.2 s of cell 1's work (from 0) do not fit before the decoding: it waits for it
+        assert_eq!(clocks.run_on_core(1, 1.2), 1.5);
+        assert!((clocks.now(1) - 2.7).abs() < 1e-12);
+        // rank 0 is untouched
+        assert_eq!(clocks.run_on_core(0, 1.0), 0.0);
+        assert_eq!(clocks.now(0), 1.0);
+    }
+
+    #[test]
+    fn the_progress_share_stretches_a_rank_s_work() {
+        let m = NetworkModel::parse("ideal,progress=0.2").unwrap();
+        let clocks = Clocks::new(m, vec![0], 1);
+        clocks.run_on_core(0, 0.8);
+        assert!((clocks.now(0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cpu_the_transport_charged_is_not_charged_again() {
+        let m = NetworkModel::preset("ideal").unwrap();
+        let clocks = std::sync::Arc::new(Clocks::new(m, vec![0], 1));
+        let mut c = ActorClock::new(clocks.clone(), 0);
+        clocks.exclude_cpu(0, 10.0);
+        c.charge();
+        assert_eq!(clocks.now(0), 0.0);
+        // an exclusion before an `.await` goes with the CPU time the resume drops
+        clocks.exclude_cpu(0, 10.0);
+        c.resume();
+        let t0 = thread_cpu_s();
+        while thread_cpu_s() - t0 < 1e-3 {}
+        c.charge();
+        assert!(clocks.now(0) >= 1e-3);
     }
 }

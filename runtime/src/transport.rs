@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::sync::mpsc;
 
-use crate::emulate::Clocks;
+use crate::emulate::{Clocks, thread_cpu_s};
 use crate::message::Message;
 
 /// A message with its routing data.
@@ -242,8 +242,78 @@ pub fn encoded_len<const D: usize>(msg: &Message<D>) -> Result<usize, TransportE
     Ok(w.0)
 }
 
+/// A message between ranks as the MPI transport sends it: `from`, `to` as two little-endian
+/// `u32`, then the message in bincode 2 (standard configuration).
+pub fn encode_for_network<const D: usize>(from: usize, to: usize, msg: &Message<D>) -> Result<Vec<u8>, TransportError> {
+    let mut bytes = Vec::with_capacity(256);
+    bytes.extend_from_slice(&(from as u32).to_le_bytes());
+    bytes.extend_from_slice(&(to as u32).to_le_bytes());
+    bincode::serde::encode_into_std_write(msg, &mut bytes, bincode::config::standard()).map_err(|e| {
+        TransportError::Encode {
+            kind: msg.kind(),
+            why: e.to_string(),
+        }
+    })?;
+    Ok(bytes)
+}
+
+/// The message in `bytes` from [`encode_for_network`] (its header skipped).
+pub fn decode_from_network<const D: usize>(bytes: &[u8]) -> Result<Message<D>, TransportError> {
+    let body = bytes.get(8..).unwrap_or(&[]);
+    bincode::serde::decode_from_slice(body, bincode::config::standard())
+        .map(|(m, _)| m)
+        .map_err(|e| TransportError::Encode {
+            kind: "received",
+            why: format!("cannot decode it again: {e}"),
+        })
+}
+
+/// What serialising one message between ranks cost: the message as decoded, its bytes on
+/// the network (with the 8-byte header) and the thread CPU seconds of encoding (with
+/// dropping the original, as the MPI sender does) and of decoding.
+pub struct Serialised<const D: usize> {
+    /// The decoded copy (what the receiver gets, as over MPI).
+    pub msg: Message<D>,
+    /// Bytes sent.
+    pub bytes: usize,
+    /// Encoding CPU seconds (sender).
+    pub encode_s: f64,
+    /// Decoding CPU seconds (receiver's progress thread).
+    pub decode_s: f64,
+}
+
+/// Encodes `msg` as the MPI transport does and decodes it again, timing both with the
+/// calling thread's CPU clock.
+pub fn serialise_round_trip<const D: usize>(
+    from: usize,
+    to: usize,
+    msg: Message<D>,
+) -> Result<Serialised<D>, TransportError> {
+    let t0 = thread_cpu_s();
+    let bytes = encode_for_network(from, to, &msg)?;
+    drop(msg);
+    let t1 = thread_cpu_s();
+    let msg = decode_from_network(&bytes)?;
+    let t2 = thread_cpu_s();
+    let n = bytes.len();
+    // the receiver frees the buffer after decoding it (the progress thread does)
+    drop(bytes);
+    let t3 = thread_cpu_s();
+    Ok(Serialised {
+        msg,
+        bytes: n,
+        encode_s: t1 - t0,
+        decode_s: (t2 - t1) + (t3 - t2),
+    })
+}
+
 /// The emulated-network transport: in-process channels, and every message charged its LogGP
-/// cost on the virtual clocks ([`crate::emulate`]).
+/// cost on the virtual clocks ([`crate::emulate`]). With [`crate::emulate::NetworkModel::encode`]
+/// (the default but for `ideal`) a message between ranks is really encoded and decoded as
+/// by the MPI transport: the encoding's CPU time is charged to the sender before the message
+/// leaves, the decoding's to the receiving rank's core ([`Clocks::charge_decode`]); the
+/// receiver gets the decoded copy. Messages within a rank cost nothing, not even the sizing
+/// the emulator needs for the coordinator's collectives.
 pub struct EmulatedTransport<const D: usize> {
     senders: Vec<mpsc::UnboundedSender<Envelope<D>>>,
     clocks: Arc<Clocks>,
@@ -257,6 +327,31 @@ impl<const D: usize> EmulatedTransport<D> {
     }
 }
 
+impl<const D: usize> EmulatedTransport<D> {
+    /// The message (decoded again if it crosses ranks) and its virtual arrival, with
+    /// serialisation charged: between ranks the measured encoding on the sender and decoding
+    /// on the receiving rank; within a rank nothing (the CPU time of sizing a message for the
+    /// coordinator's collective cost is not the sender's).
+    fn charge_serialised(&self, from: usize, to: usize, msg: Message<D>) -> Result<(Message<D>, f64), TransportError> {
+        let cpu0 = thread_cpu_s();
+        let coordinator = self.senders.len().saturating_sub(2);
+        let out = if self.clocks.charges_serialisation(from, to) {
+            let s = serialise_round_trip(from, to, msg)?;
+            self.clocks.charge_encode(from, s.encode_s);
+            let arrival = self.clocks.charge_send(from, to, s.bytes);
+            (s.msg, self.clocks.charge_decode(to, arrival, s.decode_s))
+        } else {
+            // only the coordinator's collectives cost by size within a rank
+            let collective = (from == coordinator || to == coordinator) && to + 1 != self.senders.len();
+            let bytes = if collective { encoded_len(&msg)? } else { 0 };
+            let arrival = self.clocks.charge_send(from, to, bytes);
+            (msg, arrival)
+        };
+        self.clocks.exclude_cpu(from, thread_cpu_s() - cpu0);
+        Ok(out)
+    }
+}
+
 impl<const D: usize> Transport<D> for EmulatedTransport<D> {
     type Rx = LocalReceiver<D>;
 
@@ -264,9 +359,13 @@ impl<const D: usize> Transport<D> for EmulatedTransport<D> {
         let n = self.senders.len();
         let tx = self.senders.get(to).ok_or(TransportError::NoEndpoint { to, n })?;
         let kind = msg.kind();
-        // frames to the writer never delay anyone: do not pay for sizing them
-        let bytes = if to + 1 == n { 0 } else { encoded_len(&msg)? };
-        let arrival = self.clocks.charge_send(from, to, bytes);
+        let (msg, arrival) = if self.clocks.encodes() {
+            self.charge_serialised(from, to, msg)?
+        } else {
+            // frames to the writer never delay anyone: do not pay for sizing them
+            let bytes = if to + 1 == n { 0 } else { encoded_len(&msg)? };
+            (msg, self.clocks.charge_send(from, to, bytes))
+        };
         tx.send(Envelope {
             from,
             sent: Instant::now(),
@@ -297,5 +396,123 @@ impl<const D: usize> Transport<D> for EmulatedTransport<D> {
     fn apply_placement(&self, _version: u64, rank_of: &[u32]) {
         // one process: the coordinator applies it before the step's commands leave
         self.clocks.apply_placement(rank_of);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emulate::{ActorClock, NetworkModel};
+
+    /// A message of about `k` × 40 bytes.
+    fn rows(k: usize) -> Message<2> {
+        Message::ProbeRows((0..k).map(|i| (i as u32, vec![i as f64 * 0.5; 4])).collect())
+    }
+
+    /// Cells 0, 1 on rank 0 and 2, 3 on rank 1 (coordinator 4, writer 5) on a network with
+    /// no LogGP cost (`custom`): every virtual second comes from serialisation.
+    fn two_ranks() -> (Arc<Clocks>, Arc<EmulatedTransport<2>>, Vec<LocalReceiver<2>>) {
+        let net = NetworkModel::parse("custom").unwrap();
+        assert!(net.encode, "serialisation is charged by default");
+        let clocks = Arc::new(Clocks::new(net, vec![0, 0, 1, 1], 2));
+        let (t, rxs) = EmulatedTransport::<2>::new(6, clocks.clone());
+        (clocks, t, rxs)
+    }
+
+    /// Sends `rows(k)` from cell 0 (rank 0) to cell 2 (rank 1) on fresh clocks: (the
+    /// sender's clock after it, the time from the message's leaving to its hand-over).
+    fn encode_decode_s(k: usize) -> (f64, f64) {
+        let (clocks, t, mut rxs) = two_ranks();
+        t.send(0, 2, rows(k)).unwrap();
+        let env = rxs[2].rx.try_recv().unwrap();
+        assert!(matches!(&env.msg, Message::ProbeRows(r) if r.len() == k && r[k - 1].1[3] == (k - 1) as f64 * 0.5));
+        let sent = clocks.now(0);
+        (sent, env.arrival_vt.unwrap() - sent)
+    }
+
+    #[test]
+    fn an_inter_rank_message_is_charged_its_encoding_and_decoding() {
+        let (enc_small, dec_small) = encode_decode_s(100);
+        let (enc_big, dec_big) = encode_decode_s(100_000);
+        assert!(enc_small > 0.0 && dec_small > 0.0, "{enc_small:e} {dec_small:e}");
+        // 1000 times the bytes: far more than 5 times the CPU time
+        assert!(enc_big > 5.0 * enc_small, "encode {enc_small:e} -> {enc_big:e} s");
+        assert!(dec_big > 5.0 * dec_small, "decode {dec_small:e} -> {dec_big:e} s");
+        // both about the measured cost of doing it (the same work, timed here)
+        let t0 = thread_cpu_s();
+        let b = encode_for_network(0, 2, &rows(100_000)).unwrap();
+        let t1 = thread_cpu_s();
+        let _m: Message<2> = decode_from_network(&b).unwrap();
+        let t2 = thread_cpu_s();
+        assert!(
+            enc_big > 0.2 * (t1 - t0) && enc_big < 5.0 * (t1 - t0),
+            "{enc_big:e} vs {:e}",
+            t1 - t0
+        );
+        assert!(
+            dec_big > 0.2 * (t2 - t1) && dec_big < 5.0 * (t2 - t1),
+            "{dec_big:e} vs {:e}",
+            t2 - t1
+        );
+    }
+
+    #[test]
+    fn the_decoding_holds_the_receiving_rank_s_core() {
+        let (clocks, t, mut rxs) = two_ranks();
+        t.send(0, 2, rows(100_000)).unwrap();
+        let at = rxs[2].rx.try_recv().unwrap().arrival_vt.unwrap();
+        let decode = at - clocks.now(0);
+        // cell 3 (rank 1, clock 0, did not take the message) waits for the core: the
+        // decoding was booked on it after the arrival of the undecoded message
+        let mut c3 = ActorClock::new(clocks.clone(), 3);
+        c3.charge();
+        let before = clocks.now(3);
+        let cpu0 = thread_cpu_s();
+        let mut x = 0u64;
+        while thread_cpu_s() - cpu0 < 2.0 * at {
+            x = x.wrapping_add(1);
+        }
+        assert!(x > 0);
+        c3.charge();
+        assert!(
+            c3.take_core_wait() >= 0.9 * decode,
+            "cell 3 did not wait for the decoding"
+        );
+        assert!(clocks.now(3) - before >= 2.0 * at + 0.9 * decode);
+    }
+
+    #[test]
+    fn an_intra_rank_message_costs_nothing() {
+        let (clocks, t, mut rxs) = two_ranks();
+        let mut clock = ActorClock::new(clocks.clone(), 0);
+        clock.charge();
+        assert_eq!(clocks.now(0), 0.0);
+        // to a cell of its rank and to the coordinator (rank 0, sized for its tree hops)
+        t.send(0, 1, rows(100_000)).unwrap();
+        t.send(0, 4, rows(100_000)).unwrap();
+        assert_eq!(rxs[1].rx.try_recv().unwrap().arrival_vt, Some(0.0));
+        assert!(rxs[4].rx.try_recv().unwrap().arrival_vt.is_some());
+        // the sizing's CPU time is not charged to the sender
+        let t0 = thread_cpu_s();
+        encoded_len(&rows(100_000)).unwrap();
+        let sizing = thread_cpu_s() - t0;
+        clock.charge();
+        assert!(
+            clocks.now(0) < 0.25 * sizing,
+            "charged {:e} s, sizing {sizing:e} s",
+            clocks.now(0)
+        );
+        assert_eq!(clock.take_core_wait(), 0.0);
+    }
+
+    #[test]
+    fn without_encode_the_old_model_is_kept() {
+        let net = NetworkModel::parse("custom,encode=0").unwrap();
+        assert!(!net.encode);
+        let clocks = Arc::new(Clocks::new(net, vec![0, 1], 2));
+        let (t, mut rxs) = EmulatedTransport::<2>::new(4, clocks.clone());
+        t.send(0, 1, rows(10_000)).unwrap();
+        assert_eq!(rxs[1].rx.try_recv().unwrap().arrival_vt, Some(0.0));
+        assert_eq!(clocks.now(0), 0.0);
     }
 }
