@@ -484,24 +484,23 @@ mod tests {
     #[test]
     fn an_intra_rank_message_costs_nothing() {
         let (clocks, t, mut rxs) = two_ranks();
+        let (a, b) = (rows(100_000), rows(100_000));
         let mut clock = ActorClock::new(clocks.clone(), 0);
         clock.charge();
-        assert_eq!(clocks.now(0), 0.0);
+        let c0 = clocks.now(0);
         // to a cell of its rank and to the coordinator (rank 0, sized for its tree hops)
-        t.send(0, 1, rows(100_000)).unwrap();
-        t.send(0, 4, rows(100_000)).unwrap();
-        assert_eq!(rxs[1].rx.try_recv().unwrap().arrival_vt, Some(0.0));
+        t.send(0, 1, a).unwrap();
+        t.send(0, 4, b).unwrap();
+        clock.charge();
+        let charged = clocks.now(0) - c0;
+        assert_eq!(rxs[1].rx.try_recv().unwrap().arrival_vt, Some(c0));
         assert!(rxs[4].rx.try_recv().unwrap().arrival_vt.is_some());
         // the sizing's CPU time is not charged to the sender
+        let m = rows(100_000);
         let t0 = thread_cpu_s();
-        encoded_len(&rows(100_000)).unwrap();
+        encoded_len(&m).unwrap();
         let sizing = thread_cpu_s() - t0;
-        clock.charge();
-        assert!(
-            clocks.now(0) < 0.25 * sizing,
-            "charged {:e} s, sizing {sizing:e} s",
-            clocks.now(0)
-        );
+        assert!(charged < 0.25 * sizing, "charged {charged:e} s, sizing {sizing:e} s");
         assert_eq!(clock.take_core_wait(), 0.0);
     }
 
