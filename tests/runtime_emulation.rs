@@ -15,6 +15,10 @@ fn sod() -> csph::scene::LoadedScene {
 }
 
 fn run(cells: usize, emulate: Option<(usize, &str)>) -> ParallelOutcome {
+    run_tree(cells, emulate, DecompositionConfig::default().tree_fanout)
+}
+
+fn run_tree(cells: usize, emulate: Option<(usize, &str)>, tree_fanout: usize) -> ParallelOutcome {
     let opts = ParallelOptions {
         run: RunOptions {
             no_output: true,
@@ -22,6 +26,7 @@ fn run(cells: usize, emulate: Option<(usize, &str)>) -> ParallelOutcome {
         },
         decomposition: DecompositionConfig {
             cells,
+            tree_fanout,
             ..Default::default()
         },
         halo_delay: None,
@@ -74,6 +79,30 @@ fn virtual_books_add_up() {
         );
         let compute: f64 = steps.iter().map(|s| s.ranks[r].compute_s).sum();
         assert!(compute > 0.0, "rank {r} never computed");
+    }
+}
+
+#[test]
+fn a_deep_tree_keeps_the_books_and_the_numbers() {
+    // a binary tree over 8 cells on 8 ranks: reports climb 3 levels of point-to-point
+    // messages, each charged; the physics is the flat tree's, bitwise, and every rank's
+    // books still add up to the run's time (tolerance as above)
+    let flat = run_tree(8, Some((8, "ib-hdr")), 0);
+    let deep = run_tree(8, Some((8, "ib-hdr")), 2);
+    assert_eq!(flat.outcome.snapshot.x, deep.outcome.snapshot.x, "positions differ");
+    assert_eq!(flat.outcome.snapshot.scalar("rho"), deep.outcome.snapshot.scalar("rho"));
+    let em = deep.emulation.expect("report");
+    let steps: Vec<_> = em.steps.iter().filter(|s| s.step > 0).collect();
+    let total: f64 = steps.iter().map(|s| s.time_s).sum();
+    for r in 0..8 {
+        let busy: f64 = steps
+            .iter()
+            .map(|s| s.ranks[r].compute_s + s.ranks[r].wait_s + s.ranks[r].exchange_s)
+            .sum();
+        assert!(
+            (busy / total - 1.0).abs() < 2.0 / steps.len() as f64,
+            "rank {r}: books {busy:e} s vs run {total:e} s"
+        );
     }
 }
 
