@@ -45,6 +45,14 @@ struct DecompositionArgs {
     /// Balancing gain κ in (0, 1]: Δg_ij = κ (L_i − L_j)/(L_i + L_j) r_ij [0.25].
     #[arg(long)]
     balance_gain: Option<f64>,
+    /// How the balancer moves generators (balance mode): `extent` (the cell's own extent as
+    /// the length scale, a relative limit on pair moves, second-order diffusion) or `nearest`
+    /// (one diffusion step, capped at a quarter of the nearest-generator distance) [extent].
+    #[arg(long, value_name = "METHOD")]
+    balance_method: Option<String>,
+    /// Second-order diffusion weight β of the `extent` method, in [1, 2); 1 = first order [1.5].
+    #[arg(long, value_name = "BETA")]
+    balance_momentum: Option<f64>,
     /// Steps between checkpoints (0: none); `csph resume DIR` continues from the last [0].
     #[arg(long)]
     checkpoint_every: Option<u64>,
@@ -120,6 +128,15 @@ impl DecompositionArgs {
                 .or(spec.balance_every)
                 .unwrap_or(defaults.balance_every),
             balance_gain: self.balance_gain.or(spec.balance_gain).unwrap_or(defaults.balance_gain),
+            balance_method: match (&self.balance_method, spec.balance_method) {
+                (Some(m), _) => m.parse().map_err(|e| anyhow::anyhow!("--balance-method {e}"))?,
+                (None, Some(m)) => m,
+                (None, None) => defaults.balance_method,
+            },
+            balance_momentum: self
+                .balance_momentum
+                .or(spec.balance_momentum)
+                .unwrap_or(defaults.balance_momentum),
             checkpoint_every,
             placement,
             trace_steps: self.trace_steps.or(spec.trace_steps).unwrap_or(defaults.trace_steps),

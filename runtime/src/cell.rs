@@ -462,6 +462,12 @@ where
             } else {
                 Vec::new()
             };
+            let radius = if self.p.is_empty() {
+                0.0
+            } else {
+                let g = self.generator;
+                (self.p.x.iter().map(|x| (x - g).norm_squared()).sum::<f64>() / self.p.len() as f64).sqrt()
+            };
             self.book("dt, skin test, totals, probes", Cat::Compute, t1);
             let now = self.stamp();
             let total_s = match self.clock {
@@ -475,6 +481,7 @@ where
                 rebuild,
                 totals,
                 n: self.p.len(),
+                radius,
                 flow,
                 compute_s: self.compute_s,
                 wait_s: self.wait_s,

@@ -64,6 +64,33 @@ impl std::str::FromStr for ReplaceWeight {
     }
 }
 
+/// How the balancer moves the generators in balance mode (flow mode always uses `nearest`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BalanceMethod {
+    /// One first-order diffusion step per window, each move capped at a quarter of the
+    /// distance to the nearest linked generator (the method up to session 5; slow from a
+    /// crowded start: crowded generators barely move).
+    Nearest,
+    /// The same diffusion with the cell's own extent (its particles' RMS radius) as the
+    /// length scale of a huge cell's move, a relative limit (a linked pair changes its
+    /// separation by at most half) instead of the absolute cap, and second-order diffusion
+    /// with weight `balance_momentum` (see `geometry::balance_shifts_extent`).
+    #[default]
+    Extent,
+}
+
+impl std::str::FromStr for BalanceMethod {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "nearest" => Ok(BalanceMethod::Nearest),
+            "extent" => Ok(BalanceMethod::Extent),
+            other => Err(format!("'{other}': expected extent or nearest")),
+        }
+    }
+}
+
 /// Everything the runtime needs to know about the decomposition.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DecompositionConfig {
@@ -80,6 +107,13 @@ pub struct DecompositionConfig {
     /// Fraction κ of the generator distance a unit load difference moves a generator:
     /// `Δg_ij = κ (L_i − L_j)/(L_i + L_j) r_ij`.
     pub balance_gain: f64,
+    /// How the balancer moves the generators (balance mode).
+    #[serde(default)]
+    pub balance_method: BalanceMethod,
+    /// Weight β of the second-order diffusion of the `extent` method, in [1, 2): the balancing
+    /// move is `β ×` the diffusion step `+ (β − 1) ×` the previous window's; 1 = first order.
+    #[serde(default = "default_momentum")]
+    pub balance_momentum: f64,
     /// Steps between checkpoints (0 = none).
     pub checkpoint_every: u64,
     /// Initial generator placement.
@@ -96,6 +130,10 @@ pub struct DecompositionConfig {
     pub replace_by: ReplaceWeight,
 }
 
+fn default_momentum() -> f64 {
+    1.5
+}
+
 impl Default for DecompositionConfig {
     fn default() -> Self {
         DecompositionConfig {
@@ -105,6 +143,8 @@ impl Default for DecompositionConfig {
             sigma: 0.0,
             balance_every: 10,
             balance_gain: 0.25,
+            balance_method: BalanceMethod::Extent,
+            balance_momentum: default_momentum(),
             checkpoint_every: 0,
             placement: Placement::Grid,
             trace_steps: 200,
@@ -150,6 +190,9 @@ pub enum ConfigError {
     /// κ outside (0, 1].
     #[error("balance_gain = {0}: must be in (0, 1]")]
     BadGain(f64),
+    /// β outside [1, 2).
+    #[error("balance_momentum = {0}: must be in [1, 2) (1 = first-order diffusion)")]
+    BadMomentum(f64),
     /// Crowded fraction outside (0, 1].
     #[error("crowded placement fraction = {0}: must be in (0, 1]")]
     BadFraction(f64),
@@ -196,6 +239,9 @@ impl DecompositionConfig {
         }
         if !(self.balance_gain > 0.0 && self.balance_gain <= 1.0) {
             return Err(ConfigError::BadGain(self.balance_gain));
+        }
+        if !(self.balance_momentum >= 1.0 && self.balance_momentum < 2.0) {
+            return Err(ConfigError::BadMomentum(self.balance_momentum));
         }
         if let Placement::Crowded { fraction } = self.placement
             && !(fraction > 0.0 && fraction <= 1.0)

@@ -16,9 +16,9 @@ use csph_physics::boundary::Domain;
 use csph_physics::diagnostics::Totals;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{DecompositionConfig, Mode, ReplaceWeight};
+use crate::config::{BalanceMethod, DecompositionConfig, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
-use crate::geometry::{Link, balance_shifts, links_from_needs};
+use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
 use crate::message::{Message, StepCommand, StepReport, Topology};
 use crate::placement;
 use crate::probe::{ProbeSample, ProbeSpec};
@@ -109,6 +109,9 @@ pub struct CoordinatorState<const D: usize> {
     /// Per probe: its records `[t, values…]` so far.
     #[serde(default)]
     pub probe_rows: Vec<Vec<Vec<f64>>>,
+    /// Per cell: the balancing part of the last generator move (second-order diffusion).
+    #[serde(default)]
+    pub balance_prev: Vec<Vector<D>>,
 }
 
 impl<const D: usize> CoordinatorState<D> {
@@ -133,6 +136,7 @@ impl<const D: usize> CoordinatorState<D> {
             next: None,
             probe_next: Vec::new(),
             probe_rows: Vec::new(),
+            balance_prev: Vec::new(),
         }
     }
 }
@@ -585,14 +589,36 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 } else {
                     self.config.sigma
                 };
-                let shifts = balance_shifts(
-                    &s.generators,
-                    &s.links,
-                    &load,
-                    &s.flow_acc,
-                    sigma,
-                    self.config.balance_gain,
-                );
+                let shifts = if self.config.mode == Mode::Balance && self.config.balance_method == BalanceMethod::Extent
+                {
+                    let radius: Vec<f64> = reports.iter().map(|r| r.radius).collect();
+                    let shifts = balance_shifts_extent(
+                        &s.generators,
+                        &s.links,
+                        &load,
+                        &s.flow_acc,
+                        sigma,
+                        self.config.balance_gain,
+                        &radius,
+                        &s.balance_prev,
+                        self.config.balance_momentum,
+                    );
+                    s.balance_prev = shifts
+                        .iter()
+                        .zip(&s.flow_acc)
+                        .map(|(d, f)| d - f * (1.0 - sigma))
+                        .collect();
+                    shifts
+                } else {
+                    balance_shifts(
+                        &s.generators,
+                        &s.links,
+                        &load,
+                        &s.flow_acc,
+                        sigma,
+                        self.config.balance_gain,
+                    )
+                };
                 let base = s.pending.as_ref().unwrap_or(&s.generators);
                 s.pending = Some(base.iter().zip(&shifts).map(|(g, d)| g + d).collect());
                 forced = true;

@@ -565,6 +565,145 @@ pub fn balance_shifts<const D: usize>(
         .collect()
 }
 
+/// The Voronoi neighbours `j ≠ i` among the links of `i` (Gabriel test: no other linked
+/// generator nearer to the midpoint of `g_i` and the image of `g_j`), as indices into
+/// `links[i]`.
+fn gabriel_neighbours<const D: usize>(gens: &[Vector<D>], links: &[Vec<Link<D>>], i: usize) -> Vec<usize> {
+    let mut out = Vec::new();
+    for (a, l) in links[i].iter().enumerate() {
+        if l.peer == i {
+            continue;
+        }
+        let mid = (gens[i] + l.image) * 0.5;
+        let d2 = (mid - gens[i]).norm_squared();
+        if links[i]
+            .iter()
+            .enumerate()
+            .any(|(b, k)| b != a && (mid - k.image).norm_squared() < d2)
+        {
+            continue;
+        }
+        out.push(a);
+    }
+    out
+}
+
+/// Generator shifts of the balancer, method `extent` (the default): the same neighbour load
+/// diffusion as [`balance_shifts`], `Δr_i = (1 − σ) Δr_mc,i + b_i`, with three changes that
+/// let a crowded start spread out in a few windows instead of hundreds:
+///
+/// * **the cell's own extent as the length scale**: `Δg_ij = κ (L_i − L_j)/(L_i + L_j)
+///   (g_i − g_j) · max(1, R_i / |g_i − g_j|)`, `R_i` the RMS distance of the cell's particles
+///   from its generator (reported by the cell). A huge cell whose generator sits at its edge,
+///   next to crowded light neighbours, moves by a fraction of its own size (into its empty
+///   part), not of the tiny distance to those neighbours; for cells of similar size
+///   (`R_i < |g_i − g_j|`) nothing changes;
+/// * **a relative limit instead of the absolute cap** ([`limit_relative_moves`]): every linked
+///   pair may change its separation vector by at most half its length, so generators never
+///   cross or coincide, while a crowded group can move together (the old cap, a quarter of the
+///   distance to the nearest generator, kept crowded generators nearly still);
+/// * **second-order diffusion** (momentum, Muthukrishnan, Ghosh & Schultz 1998):
+///   `b_i = β σ Σ_j Δg_ij + (β − 1) b_i,prev` with `b_i,prev` the balancing part applied in the
+///   previous window; β = 1 is the plain first-order step, 1 < β < 2 propagates a load
+///   imbalance across the cells in O(cells across) windows instead of O(cells across²).
+#[allow(clippy::too_many_arguments)]
+pub fn balance_shifts_extent<const D: usize>(
+    gens: &[Vector<D>],
+    links: &[Vec<Link<D>>],
+    load: &[f64],
+    flow: &[Vector<D>],
+    sigma: f64,
+    gain: f64,
+    extent: &[f64],
+    prev: &[Vector<D>],
+    momentum: f64,
+) -> Vec<Vector<D>> {
+    let n = gens.len();
+    let mut dr: Vec<Vector<D>> = (0..n)
+        .map(|i| {
+            let mut bal = Vector::<D>::zeros();
+            for a in gabriel_neighbours(gens, links, i) {
+                let l = &links[i][a];
+                let (li, lj) = (load[i], load[l.peer]);
+                let s = li + lj;
+                let r = gens[i] - l.image;
+                let d = r.norm();
+                if !(s > 0.0 && d > 0.0) {
+                    continue;
+                }
+                let stretch = extent.get(i).map_or(1.0, |&e| if e > d { e / d } else { 1.0 });
+                bal += r * (gain * (li - lj) / s * stretch);
+            }
+            let p = prev.get(i).copied().unwrap_or_else(Vector::zeros);
+            let d = flow[i] * (1.0 - sigma) + bal * (momentum * sigma) + p * (momentum - 1.0);
+            if d.iter().all(|v| v.is_finite()) {
+                d
+            } else {
+                Vector::zeros()
+            }
+        })
+        .collect();
+    limit_relative_moves(gens, links, &mut dr, 0.5);
+    dr
+}
+
+/// Limits the relative moves: every linked pair `i ≠ j` may change its separation vector by
+/// at most `frac` of its length, `|Δr_i − Δr_j| ≤ frac |g_i − g_j|`, so no two linked
+/// generators cross or coincide. A pair in violation is first brought within the limit by
+/// changing the move of the slower of the two (the faster keeps its move and pushes or drags
+/// the slower along: a crowded group moves together), pair by pair for up to 32 sweeps;
+/// whatever still violates is then scaled down, both moves of a pair by the factor that just
+/// satisfies it (factors only fall; all zero satisfies every pair), for up to 64 passes, and
+/// the moves of pairs still in violation after that are dropped.
+pub fn limit_relative_moves<const D: usize>(
+    gens: &[Vector<D>],
+    links: &[Vec<Link<D>>],
+    dr: &mut [Vector<D>],
+    frac: f64,
+) {
+    let n = gens.len();
+    let excess = |dr: &[Vector<D>], i: usize, l: &Link<D>| -> Option<f64> {
+        if l.peer == i {
+            return None;
+        }
+        let lim = frac * (gens[i] - l.image).norm();
+        let v = (dr[i] - dr[l.peer]).norm();
+        (v > lim).then(|| 0.999 * lim / v)
+    };
+    for _sweep in 0..32 {
+        let mut bad = false;
+        for i in 0..n {
+            for l in &links[i] {
+                if let Some(c) = excess(dr, i, l) {
+                    bad = true;
+                    let j = l.peer;
+                    let (fast, slow) = if dr[i].norm() >= dr[j].norm() { (i, j) } else { (j, i) };
+                    dr[slow] = dr[fast] - (dr[fast] - dr[slow]) * c;
+                }
+            }
+        }
+        if !bad {
+            return;
+        }
+    }
+    for pass in 0..=64 {
+        let mut bad = false;
+        for i in 0..n {
+            for l in &links[i] {
+                if let Some(c) = excess(dr, i, l) {
+                    bad = true;
+                    let c = if pass < 64 { c } else { 0.0 };
+                    dr[i] *= c;
+                    dr[l.peer] *= c;
+                }
+            }
+        }
+        if !bad {
+            break;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -789,5 +928,112 @@ mod tests {
         assert!(s[0][0] < 0.0 && s[1][0] < 0.0, "{s:?}");
         // clamp: at most a quarter of the distance 0.5
         assert!(s.iter().all(|v| v.norm() <= 0.125 + 1e-15));
+    }
+
+    /// The synthetic static test: particles uniform on a lattice of `lat × lat` in the
+    /// periodic unit square, generators crowded into the first half along x, each cell's load
+    /// its particle count; iterated as the coordinator does (links redrawn from the particles
+    /// every window, the shifts added to the generators). `extent: false` runs the one-step
+    /// method with the absolute cap ([`balance_shifts`]). Returns the imbalance (max / mean
+    /// particles) per window and the smallest distance between two generators seen.
+    fn crowded_run(cells: usize, lat: usize, windows: usize, extent: bool, momentum: f64) -> (Vec<f64>, f64) {
+        let d = unit_box::<2>(true);
+        let xs = lattice2(lat);
+        let mut gens = initial_generators::<2>(
+            Placement::Crowded { fraction: 0.5 },
+            cells,
+            &Vector::zeros(),
+            &Vector::repeat(1.0),
+        );
+        let (sigma, gain) = (0.5, 0.5);
+        let flow = vec![Vector::zeros(); cells];
+        let mut prev = vec![Vector::<2>::zeros(); cells];
+        let mut imb = Vec::new();
+        let mut d_min = f64::INFINITY;
+        for _ in 0..=windows {
+            let (own, links) = links_of(&xs, &gens, 0.02, &d);
+            let load: Vec<f64> = own.iter().map(|o| o.len() as f64).collect();
+            let mean = load.iter().sum::<f64>() / cells as f64;
+            imb.push(load.iter().cloned().fold(0.0, f64::max) / mean);
+            for (a, ga) in gens.iter().enumerate() {
+                for gb in &gens[a + 1..] {
+                    let mut r = ga - gb;
+                    r.iter_mut().for_each(|v| *v -= v.round());
+                    d_min = d_min.min(r.norm());
+                }
+            }
+            let s = if extent {
+                let radius: Vec<f64> = own
+                    .iter()
+                    .zip(&gens)
+                    .map(|(o, g)| {
+                        let s2: f64 = o.iter().map(|x| (x - g).norm_squared()).sum();
+                        if o.is_empty() {
+                            0.0
+                        } else {
+                            (s2 / o.len() as f64).sqrt()
+                        }
+                    })
+                    .collect();
+                let s = balance_shifts_extent(&gens, &links, &load, &flow, sigma, gain, &radius, &prev, momentum);
+                prev = s.clone();
+                s
+            } else {
+                balance_shifts(&gens, &links, &load, &flow, sigma, gain)
+            };
+            for (g, s) in gens.iter_mut().zip(&s) {
+                *g += s;
+            }
+        }
+        (imb, d_min)
+    }
+
+    #[test]
+    fn the_extent_balancer_converges_from_a_crowded_start() {
+        // 64 particles per cell at 64 and 256 cells; the crowded start's imbalance 2.5 / 4.5
+        for (cells, lat, windows) in [(64, 64, 10), (256, 128, 20)] {
+            let (imb, d_min) = crowded_run(cells, lat, 30, true, 1.5);
+            let (first_order, _) = crowded_run(cells, lat, 30, true, 1.0);
+            let (old, _) = crowded_run(cells, lat, 30, false, 1.0);
+            eprintln!(
+                "cells {cells}:\n  extent, β 1.5 {imb:.2?}\n  extent, β 1 {first_order:.2?}\n  one step, absolute cap {old:.2?}\n  closest generators {d_min:.3e}"
+            );
+            assert!(imb[0] > 2.4, "the start is crowded: {}", imb[0]);
+            // below 1.3 within `windows` windows, and it stays below 1.4 (no oscillation)
+            let k = imb.iter().position(|&v| v < 1.3).expect("reaches 1.3");
+            assert!(k <= windows, "cells {cells}: {k} windows to 1.3: {imb:.2?}");
+            assert!(imb[k..].iter().all(|&v| v < 1.4), "cells {cells}: {imb:.2?}");
+            // the old method is far from it after as many windows
+            let k_old = old.iter().position(|&v| v < 1.3).unwrap_or(old.len());
+            assert!(k_old > k + 3, "cells {cells}: old {old:.2?}");
+            // generators never cross or coincide: no pair closer than a tenth of the crowded
+            // lattice's spacing along x
+            let side = (cells as f64).sqrt();
+            assert!(d_min > 0.1 * 0.5 / side, "cells {cells}: closest generators {d_min}");
+        }
+    }
+
+    #[test]
+    fn the_relative_limit_keeps_linked_generators_apart() {
+        // two generators rushing at each other, a third dragged along: every linked pair
+        // keeps at least half its distance
+        let d = unit_box::<1>(false);
+        let gens = vec![Vector::<1>::new(0.2), Vector::<1>::new(0.4), Vector::<1>::new(0.8)];
+        let xs: Vec<Vector<1>> = (0..50).map(|i| Vector::<1>::new((i as f64 + 0.5) / 50.0)).collect();
+        let (_, links) = links_of(&xs, &gens, 0.05, &d);
+        let mut dr = vec![Vector::<1>::new(0.5), Vector::<1>::new(-0.5), Vector::<1>::new(0.0)];
+        limit_relative_moves(&gens, &links, &mut dr, 0.5);
+        for (i, li) in links.iter().enumerate() {
+            for l in li {
+                let before = (gens[i] - gens[l.peer]).norm();
+                let after = (gens[i] + dr[i] - gens[l.peer] - dr[l.peer]).norm();
+                assert!(
+                    after >= 0.5 * before - 1e-12,
+                    "{i}-{}: {before} -> {after}, {dr:?}",
+                    l.peer
+                );
+            }
+        }
+        assert!(dr.iter().all(|v| v[0].is_finite()));
     }
 }

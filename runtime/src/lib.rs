@@ -50,7 +50,7 @@ use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
-pub use config::{ConfigError, DecompositionConfig, Mode, Placement, ReplaceWeight};
+pub use config::{BalanceMethod, ConfigError, DecompositionConfig, Mode, Placement, ReplaceWeight};
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 

@@ -269,6 +269,9 @@ pub struct StepReport<const D: usize> {
     pub totals: Option<Totals<D>>,
     /// Own particles.
     pub n: usize,
+    /// RMS distance of the own particles from the generator (0 when empty): the cell's
+    /// extent, the balancer's length scale.
+    pub radius: f64,
     /// Mass-weighted displacement of the cell's matter in this step, `Σ m v½ dt / Σ m`.
     pub flow: Vector<D>,
     /// Seconds computing in this step.

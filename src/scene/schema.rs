@@ -63,7 +63,8 @@ pub struct Scene {
 
 /// `[decomposition]`: the Voronoi decomposition of the parallel runtime. Every key is
 /// optional; a CLI flag of the same name (`--cells`, `--threads`, `--decomposition` for
-/// `mode`, `--sigma`, `--balance-every`, `--balance-gain`, `--placement`,
+/// `mode`, `--sigma`, `--balance-every`, `--balance-gain`, `--balance-method`,
+/// `--balance-momentum`, `--placement`,
 /// `--checkpoint-every`, `--trace-steps`, `--replace`, `--replace-by`) overrides it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -80,6 +81,11 @@ pub struct DecompositionSpec {
     pub balance_every: Option<u64>,
     /// Balancing gain κ in (0, 1].
     pub balance_gain: Option<f64>,
+    /// How the balancer moves generators: `extent` (the default) or `nearest` (the
+    /// one-step method capped at a quarter of the nearest-generator distance).
+    pub balance_method: Option<csph_runtime::BalanceMethod>,
+    /// Second-order diffusion weight β of the `extent` method, in [1, 2) (1: first order).
+    pub balance_momentum: Option<f64>,
     /// Initial generators: `grid` or `crowded:F` with F in (0, 1].
     pub placement: Option<String>,
     /// Steps between checkpoints (0: none).
@@ -406,6 +412,14 @@ fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), Scen
         && !(k > 0.0 && k <= 1.0)
     {
         return Err(c.fail("decomposition.balance_gain", format!("must be in (0, 1], got {k}")));
+    }
+    if let Some(b) = d.balance_momentum
+        && !(1.0..2.0).contains(&b)
+    {
+        return Err(c.fail(
+            "decomposition.balance_momentum",
+            format!("must be in [1, 2) (1 = first-order diffusion), got {b}"),
+        ));
     }
     if let Some(p) = &d.placement {
         parse_placement(p).map_err(|e| c.fail("decomposition.placement", e))?;
