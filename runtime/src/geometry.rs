@@ -937,10 +937,23 @@ mod tests {
     /// method with the absolute cap ([`balance_shifts`]). Returns the imbalance (max / mean
     /// particles) per window and the smallest distance between two generators seen.
     fn crowded_run(cells: usize, lat: usize, windows: usize, extent: bool, momentum: f64) -> (Vec<f64>, f64) {
+        crowded_run_n(cells, lat, windows, extent, momentum, 0.5, 0.0)
+    }
+
+    fn crowded_run_n(
+        cells: usize,
+        lat: usize,
+        windows: usize,
+        extent: bool,
+        momentum: f64,
+        fraction: f64,
+        noise: f64,
+    ) -> (Vec<f64>, f64) {
+        let mut seed = 7u64;
         let d = unit_box::<2>(true);
         let xs = lattice2(lat);
         let mut gens = initial_generators::<2>(
-            Placement::Crowded { fraction: 0.5 },
+            Placement::Crowded { fraction },
             cells,
             &Vector::zeros(),
             &Vector::repeat(1.0),
@@ -955,6 +968,7 @@ mod tests {
             let load: Vec<f64> = own.iter().map(|o| o.len() as f64).collect();
             let mean = load.iter().sum::<f64>() / cells as f64;
             imb.push(load.iter().cloned().fold(0.0, f64::max) / mean);
+            let load: Vec<f64> = load.iter().map(|l| l * (1.0 + noise * (2.0 * lcg(&mut seed) - 1.0))).collect();
             for (a, ga) in gens.iter().enumerate() {
                 for gb in &gens[a + 1..] {
                     let mut r = ga - gb;
@@ -1010,6 +1024,19 @@ mod tests {
             // lattice's spacing along x
             let side = (cells as f64).sqrt();
             assert!(d_min > 0.1 * 0.5 / side, "cells {cells}: closest generators {d_min}");
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn noisy_variants() {
+        for (cells, lat, fraction) in [(16, 64, 0.25), (64, 64, 0.25)] {
+            for noise in [0.0, 0.3] {
+                for (ext, beta) in [(false, 1.0), (true, 1.0), (true, 1.5)] {
+                    let (imb, _) = crowded_run_n(cells, lat, 100, ext, beta, fraction, noise);
+                    eprintln!("cells {cells} noise {noise} extent {ext} beta {beta}: {:.2?}", imb.iter().step_by(10).collect::<Vec<_>>());
+                }
+            }
         }
     }
 
