@@ -968,7 +968,10 @@ mod tests {
             let load: Vec<f64> = own.iter().map(|o| o.len() as f64).collect();
             let mean = load.iter().sum::<f64>() / cells as f64;
             imb.push(load.iter().cloned().fold(0.0, f64::max) / mean);
-            let load: Vec<f64> = load.iter().map(|l| l * (1.0 + noise * (2.0 * lcg(&mut seed) - 1.0))).collect();
+            let load: Vec<f64> = load
+                .iter()
+                .map(|l| l * (1.0 + noise * (2.0 * lcg(&mut seed) - 1.0)))
+                .collect();
             for (a, ga) in gens.iter().enumerate() {
                 for gb in &gens[a + 1..] {
                     let mut r = ga - gb;
@@ -1034,7 +1037,10 @@ mod tests {
             for noise in [0.0, 0.3] {
                 for (ext, beta) in [(false, 1.0), (true, 1.0), (true, 1.5)] {
                     let (imb, _) = crowded_run_n(cells, lat, 100, ext, beta, fraction, noise);
-                    eprintln!("cells {cells} noise {noise} extent {ext} beta {beta}: {:.2?}", imb.iter().step_by(10).collect::<Vec<_>>());
+                    eprintln!(
+                        "cells {cells} noise {noise} extent {ext} beta {beta}: {:.2?}",
+                        imb.iter().step_by(10).collect::<Vec<_>>()
+                    );
                 }
             }
         }
