@@ -321,6 +321,27 @@ where
         Ok(got)
     }
 
+    /// One message accepted by `want` from each of this cell's children in the tree (none
+    /// for a leaf); the wait, from `start` (or now), is booked as `name`.
+    async fn gather_children(
+        &mut self,
+        name: &'static str,
+        start: Option<Stamp>,
+        want: impl Fn(&Message<D>) -> bool,
+    ) -> Result<Vec<Message<D>>, String> {
+        let kids = self.tree.children(self.id).len();
+        if kids == 0 {
+            return Ok(Vec::new());
+        }
+        let t = match start {
+            Some(t) => t,
+            None => self.stamp(),
+        };
+        let got = self.collect(kids, want).await?;
+        self.book(name, Cat::Wait, t);
+        Ok(got.into_iter().map(|e| e.msg).collect())
+    }
+
     /// Runs until the coordinator says stop. Errors are reported to the coordinator and
     /// returned.
     pub async fn run(mut self) -> Result<(), String> {
@@ -515,15 +536,15 @@ where
             let mut t = now;
             if !kids.is_empty() {
                 let got = self
-                    .collect(
-                        kids.len(),
+                    .gather_children(
+                        "await subtree reports",
+                        Some(now),
                         |m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)),
                     )
                     .await?;
-                self.book("await subtree reports", Cat::Wait, now);
                 t = self.stamp();
-                for env in got {
-                    if let Message::Reports(v) = env.msg {
+                for msg in got {
+                    if let Message::Reports(v) = msg {
                         batch.extend(v);
                     }
                 }
@@ -828,14 +849,12 @@ where
         self.book("geometry", Cat::Compute, t);
         let kids = self.tree.children(self.id);
         let parent = self.tree.parent(self.id);
-        if !kids.is_empty() {
-            let t = self.stamp();
-            let got = self.collect(kids.len(), |m| matches!(m, Message::Geometry(_))).await?;
-            self.book("await subtree h_max", Cat::Wait, t);
-            for env in got {
-                if let Message::Geometry(r) = env.msg {
-                    h_max = h_max.max(r.h_max);
-                }
+        for msg in self
+            .gather_children("await subtree h_max", None, |m| matches!(m, Message::Geometry(_)))
+            .await?
+        {
+            if let Message::Geometry(r) = msg {
+                h_max = h_max.max(r.h_max);
             }
         }
         self.send(parent, Message::Geometry(GeometryReport { h_max }))?;
@@ -857,14 +876,12 @@ where
         let grid = GeneratorGrid::new(gens, &self.domain);
         let (targets, mut needs) = link_needs(self.id, &self.p.x, &grid, band);
         self.book("link needs", Cat::Compute, t);
-        if !kids.is_empty() {
-            let t = self.stamp();
-            let got = self.collect(kids.len(), |m| matches!(m, Message::Needs(_))).await?;
-            self.book("await subtree needs", Cat::Wait, t);
-            for env in got {
-                if let Message::Needs(v) = env.msg {
-                    needs.extend(v);
-                }
+        for msg in self
+            .gather_children("await subtree needs", None, |m| matches!(m, Message::Needs(_)))
+            .await?
+        {
+            if let Message::Needs(v) = msg {
+                needs.extend(v);
             }
         }
         self.send(parent, Message::Needs(needs))?;

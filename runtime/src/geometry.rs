@@ -528,23 +528,14 @@ pub fn balance_shifts<const D: usize>(
     (0..gens.len())
         .map(|i| {
             let mut bal = Vector::<D>::zeros();
-            let mut d_min = f64::INFINITY;
-            for l in &links[i] {
+            let d_min = links[i]
+                .iter()
+                .map(|l| (gens[i] - l.image).norm())
+                .fold(f64::INFINITY, f64::min);
+            // only Voronoi neighbours push (the links also hold farther cells, for migration)
+            for a in gabriel_neighbours(gens, links, i) {
+                let l = &links[i][a];
                 let r = gens[i] - l.image;
-                d_min = d_min.min(r.norm());
-                if l.peer == i {
-                    continue;
-                }
-                // only Voronoi neighbours push (the links also hold farther cells, for
-                // migration): the Gabriel test, no other generator nearer to the midpoint
-                let mid = (gens[i] + l.image) * 0.5;
-                let d2 = (mid - gens[i]).norm_squared();
-                if links[i]
-                    .iter()
-                    .any(|k| !std::ptr::eq(k, l) && (mid - k.image).norm_squared() < d2)
-                {
-                    continue;
-                }
                 let (li, lj) = (load[i], load[l.peer]);
                 let s = li + lj;
                 if s > 0.0 {
