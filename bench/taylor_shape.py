@@ -1,12 +1,14 @@
 """Final shape of a Taylor-bar run: length and foot diameter from the VTU snapshots.
 
-    python3 bench/taylor_shape.py OUT_DIR [L0_mm D0_mm] [--png FILE]
+    python3 bench/taylor_shape.py OUT_DIR [L0_mm D0_mm] [--half] [--png FILE]
 
 Length is the extent of the particle centres along x; the foot diameter is twice the largest
 distance of a centre from the axis among the particles within 0.8 mm of the wall. Both are
 corrected by their offset at t = 0 (centre extent vs the rod's L0 = 25.4 mm, D0 = 7.62 mm by
 default), so a lattice of any spacing reports the body's size, not its centres'. The last
 line, `final L_mm D_mm`, is the last snapshot's pair (read by bench/solids_bench.py).
+`--half` measures only the rod at x > 0, for a mirror-pair scene (two rods colliding
+symmetrically about x = 0, the plane standing in for the frictionless wall).
 `--png FILE` draws every particle of the first and last snapshots in the (x, r) half-plane
 (r the distance from the rod's axis), coloured by damage, failed particles ringed: unlike a
 mid-plane slice it shows the whole foot.
@@ -29,14 +31,27 @@ def shape(d):
     return length, dia
 
 
-def history(out, l0=25.4e-3, d0=7.62e-3):
-    """[(t, L, D, KE, max speed, max eps_p, max damage)] per snapshot, L and D corrected."""
+def positive_half(d):
+    """The particles at x > 0 only: the rod of a mirror-pair scene (two rods, mirror images
+    about the plane x = 0, which is then the frictionless wall)."""
+    keep = d["Points"][:, 0] > 0.0
+    n = len(keep)
+    return {k: (v[keep] if hasattr(v, "__len__") and len(v) == n else v) for k, v in d.items()}
+
+
+def history(out, l0=25.4e-3, d0=7.62e-3, half=False):
+    """[(t, L, D, KE, max speed, max eps_p, max damage)] per snapshot, L and D corrected.
+    `half`: measure only the rod at x > 0 (a mirror-pair scene)."""
     files = sorted(glob.glob(out + "/snap_*.vtu"))
     _, _, first = vtu.read(files[0])
+    if half:
+        first = positive_half(first)
     lc0, dc0 = shape(first)
     rows = []
     for f in files:
         t, _, d = vtu.read(f)
+        if half:
+            d = positive_half(d)
         lc, dc = shape(d)
         sp = np.linalg.norm(d["velocity"], axis=1)
         ke = 0.5 * np.sum(d["m"] * sp * sp)
@@ -80,10 +95,13 @@ def main():
         k = args.index("--png")
         png = args[k + 1]
         del args[k:k + 2]
+    half = "--half" in args
+    if half:
+        args.remove("--half")
     out = args[0]
     l0 = float(args[1]) * 1e-3 if len(args) > 1 else 25.4e-3
     d0 = float(args[2]) * 1e-3 if len(args) > 2 else 7.62e-3
-    rows = history(out, l0, d0)
+    rows = history(out, l0, d0, half)
     print("t_us   L_mm    D_foot_mm  KE_J     max_speed  eps_p_max  damage_max")
     for t, length, dia, ke, vmax, ep, dmg in rows:
         print(f"{t * 1e6:5.1f}  {length * 1e3:6.2f}  {dia * 1e3:6.2f}     "

@@ -184,7 +184,14 @@ fn scene_declares_jc_damage_and_bad_constants_are_named() {
 
 /// Length (extent along x) and foot diameter (twice the largest distance from the axis of a
 /// particle centre within 0.8 mm of the wall end) of a Taylor bar, as bench/taylor_shape.py.
-fn bar_shape(x: &[[f64; 3]]) -> (f64, f64) {
+/// `side` picks the bar of a mirror pair: +1 the bar at x > 0, −1 its mirror image at x < 0
+/// (measured in mirrored coordinates).
+fn bar_shape(x: &[[f64; 3]], side: f64) -> (f64, f64) {
+    let x: Vec<[f64; 3]> = x
+        .iter()
+        .filter(|p| p[0] * side > 0.0)
+        .map(|p| [p[0] * side, p[1], p[2]])
+        .collect();
     let xmin = x.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min);
     let xmax = x.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max);
     let r = x
@@ -196,32 +203,46 @@ fn bar_shape(x: &[[f64; 3]]) -> (f64, f64) {
 }
 
 /// The Wilkins–Guinan / Simo (1992) copper bar (inputs/taylor_bilinear.toml: 32.4 mm × R 3.2 mm,
-/// 227 m/s, bilinear J2, Y = 400 MPa, H = 100 MPa) at 6 particles across the diameter
-/// (1.07 mm, 960 particles, ~9 s in release) to 80 µs, against the published simulations: final
+/// 227 m/s, bilinear J2, Y = 400 MPa, H = 100 MPa; a mirror pair, whose symmetry plane is the
+/// frictionless wall; polar lattice, η = 1.6) at 6 particles across the diameter (1.07 mm,
+/// 2 × 840 particles, ~12 s in release) to 80 µs, against the published simulations: final
 /// radius of the impact face 7.12 mm (Simo 1992; 7.11 mm Zienkiewicz et al. 1998, 7.22 mm
 /// Foulk et al. 2021) and final length 21.42 mm (converged FE runs, see BENCHMARKS.md).
 ///
 /// The bands are the discretisation error this resolution was measured to have, with a
-/// margin, and its sign: measured L_f = 22.38 mm (+4.5 %) and R_f = 6.22 mm (−12.7 %); at 8
-/// and 12 across both errors shrink (BENCHMARKS.md table), so a change that breaks the plastic
-/// flow (no hardening: a longer foot; no strength: a splash; a wall that sticks) leaves these
-/// bands. The length must lie within [+1 %, +7 %] of 21.42 mm and the radius within
-/// [−17 %, −8 %] of 7.12 mm. The shape is corrected by the t = 0 offset between the particle
-/// centres and the bar's surface, as in the benchmark.
+/// margin, and its sign: measured L_f = 22.50 mm (+5.0 %) and R_f = 5.87 mm (−17.6 %); at 8,
+/// 12 and 16 across both errors shrink (BENCHMARKS.md table, session 10), so a change that
+/// breaks the plastic flow (no hardening: a longer foot; no strength: a splash; a plane that
+/// sticks) leaves these bands. The length must lie within [+2 %, +8 %] of 21.42 mm and the
+/// radius within [−23 %, −12 %] of 7.12 mm. The shape is corrected by the t = 0 offset between
+/// the particle centres and the bar's surface, as in the benchmark. The two bars must stay
+/// mirror images (the pair solvers are mirror-symmetric): their shapes agree to 1e-9
+/// relative, far above the round-off of a symmetric sum (measured: 1e-16) and far below any
+/// physical asymmetry.
 #[test]
 fn coarse_taylor_bar_is_within_its_measured_band_of_the_published_shape() {
     let spacing = "lattice.spacing=1.0667e-3";
     let start = run_scene("taylor_bilinear.toml", &[spacing, "t_end=1.0e-9"]);
-    let (l_c0, d_c0) = bar_shape(&start.snapshot.x);
+    let (l_c0, d_c0) = bar_shape(&start.snapshot.x, 1.0);
     let o = run_scene("taylor_bilinear.toml", &[spacing]);
-    let (l_c, d_c) = bar_shape(&o.snapshot.x);
+    let (l_c, d_c) = bar_shape(&o.snapshot.x, 1.0);
+    let (l_m, d_m) = bar_shape(&o.snapshot.x, -1.0);
     let length = l_c + 32.4e-3 - l_c0;
     let radius = 0.5 * (d_c + 6.4e-3 - d_c0);
     let (l_err, r_err) = (length / 21.42e-3 - 1.0, radius / 7.12e-3 - 1.0);
-    eprintln!("L_f {length:e} m ({l_err:+.4}), R_f {radius:e} m ({r_err:+.4})");
-    assert!((0.01..=0.07).contains(&l_err), "L_f = {length:e} m ({l_err:+.3})");
-    assert!((-0.17..=-0.08).contains(&r_err), "R_f = {radius:e} m ({r_err:+.3})");
-    // the bar has (nearly) stopped: the kinetic energy left is below 1 % of 271 J
+    eprintln!(
+        "L_f {length:e} m ({l_err:+.4}), R_f {radius:e} m ({r_err:+.4}); mirror bar differs by {:e}, {:e}",
+        l_m / l_c - 1.0,
+        d_m / d_c - 1.0
+    );
+    assert!((0.02..=0.08).contains(&l_err), "L_f = {length:e} m ({l_err:+.3})");
+    assert!((-0.23..=-0.12).contains(&r_err), "R_f = {radius:e} m ({r_err:+.3})");
+    assert!(
+        (l_m / l_c - 1.0).abs() < 1e-9 && (d_m / d_c - 1.0).abs() < 1e-9,
+        "mirror pair lost its symmetry: L {l_c:e} vs {l_m:e}, D {d_c:e} vs {d_m:e}"
+    );
+    // the bars have (nearly) stopped: the kinetic energy left is below 1 % of the two bars'
+    // 2 x 239.8 J
     let ke: f64 = o
         .snapshot
         .v
@@ -229,7 +250,7 @@ fn coarse_taylor_bar_is_within_its_measured_band_of_the_published_shape() {
         .zip(&o.snapshot.scalars[3].1)
         .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
         .sum();
-    assert!(ke < 2.7, "kinetic energy left {ke} J");
+    assert!(ke < 4.8, "kinetic energy left {ke} J");
     for (name, col) in &o.snapshot.scalars {
         assert!(col.iter().all(|x| x.is_finite()), "non-finite {name}");
     }
