@@ -36,7 +36,7 @@ TAYLOR = [
     ("taylor_bilinear", ["8.0e-4", "5.3333e-4", "4.0e-4"], 32.4, 6.4, 21.42, 2 * 7.12,
      "Wilkins-Guinan Cu, vs simulations (Simo 1992 R_f; FE L_f)", True),
     ("taylor_bar", ["7.62e-4", "5.08e-4"], 25.4, 7.62, 16.21, 13.56,
-     "OFHC Cu JC, vs the J&C 1983 shot", False),
+     "OFHC Cu JC, vs the J&C 1983 shot", True),
 ]
 CSV = "bench/solids_precision.csv"
 
