@@ -30,13 +30,13 @@ METHODS = {
     "csph-hllc-o2": ['method.riemann="hllc"'],
 }
 SPACINGS = ["2.0e-5", "1.0e-5", "5.0e-6", "2.5e-6"]
-# Taylor bars: (scene file, spacings, L0, D0, reference L_f, reference D_f, label, mirror
-# pair), mm. A mirror-pair scene (two bars colliding about x = 0) is measured on its x > 0 bar.
+# Taylor bars: (scene file, spacings, L0, D0, reference L_f, reference D_f, label), mm. Both
+# scenes are mirror pairs (two bars colliding about x = 0): each is measured on its x > 0 bar.
 TAYLOR = [
     ("taylor_bilinear", ["8.0e-4", "5.3333e-4", "4.0e-4"], 32.4, 6.4, 21.42, 2 * 7.12,
-     "Wilkins-Guinan Cu, vs simulations (Simo 1992 R_f; FE L_f)", True),
+     "Wilkins-Guinan Cu, vs simulations (Simo 1992 R_f; FE L_f)"),
     ("taylor_bar", ["7.62e-4", "5.08e-4"], 25.4, 7.62, 16.21, 13.56,
-     "OFHC Cu JC, vs the J&C 1983 shot", True),
+     "OFHC Cu JC, vs the J&C 1983 shot"),
 ]
 CSV = "bench/solids_precision.csv"
 
@@ -92,12 +92,12 @@ def plate_rows():
 
 def taylor_rows():
     rows = []
-    for scene, spacings, l0, d0, lref, dref, _, half in TAYLOR:
+    for scene, spacings, l0, d0, lref, dref, _ in TAYLOR:
         for dx in spacings:
             out = os.path.join("out", f"bench_{scene}_{dx}")
             cpu, s, _ = run(f"inputs/{scene}.toml",
                             [f"lattice.spacing={dx}", "output.snapshot_every=2.0e-5"], out)
-            hist = taylor_shape.history(out, l0 * 1e-3, d0 * 1e-3, half)
+            hist = taylor_shape.history(out, l0 * 1e-3, d0 * 1e-3, half=True)
             lf, df = hist[-1][1] * 1e3, hist[-1][2] * 1e3
             rows.append({"scene": scene, "method": "csph-acoustic-o2", "spacing": dx,
                          "n": s["n_particles"], "cpu_s": cpu, "l_final_mm": lf, "d_final_mm": df,
@@ -160,7 +160,7 @@ def plot(rows):
     ax.set_title("Al 6061-T6 plate impact at 400 m/s: work-precision")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    for (scene, _, _, _, _, _, label, _), colour in zip(TAYLOR, ["C0", "C3"]):
+    for (scene, _, _, _, _, _, label), colour in zip(TAYLOR, ["C0", "C3"]):
         pts = [(num(r, "cpu_s"), 100 * num(r, "l_err"), 100 * num(r, "d_err")) for r in rows
                if r["scene"] == scene]
         if not pts:

@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 import vtu  # noqa: E402
+from taylor_shape import positive_half  # noqa: E402
 
 
 def main():
@@ -26,12 +27,11 @@ def main():
     if half:
         args.remove("--half")
     t, _, d = vtu.read(args[0])
-    x = d["Points"]
-    keep = x[:, 0] > 0 if half else np.ones(len(x), bool)
-    x = x[keep]
-    s = d["stress"][keep].reshape(-1, 3, 3)
-    v = d["velocity"][keep]
-    p, ep, h = d["p"][keep], d["eps_p"][keep], d["h"][keep]
+    if half:
+        d = positive_half(d)
+    x, v = d["Points"], d["velocity"]
+    s = d["stress"].reshape(-1, 3, 3)
+    p, ep, h = d["p"], d["eps_p"], d["h"]
     r = np.hypot(x[:, 1], x[:, 2])
     er = np.zeros_like(x)
     er[:, 1], er[:, 2] = x[:, 1] / r, x[:, 2] / r
