@@ -260,6 +260,7 @@ pub fn prepare<const D: usize>(
         eta: m.eta,
         cfl: m.cfl,
         skin: m.skin,
+        pipelined_dt: m.pipelined_dt,
     };
     let solids = resolve_solids(loaded, eos)?;
     if !solids.is_empty() {
@@ -391,6 +392,8 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         Ok(())
     };
     let mut failure = None;
+    // the next step's size when it was taken from the predicted state (pipelined dt)
+    let mut predicted: Option<(f64, usize)> = None;
     loop {
         if t >= next_out - 1e-12 * t_end.max(1.0) {
             send(snapshot_of(&parts, t, stepper.stats.steps), n_out)?;
@@ -400,7 +403,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         if t >= t_end * (1.0 - 1e-12) {
             break;
         }
-        let (dt_max, limiter) = stepper.max_dt(&parts);
+        let (dt_max, limiter) = predicted.take().unwrap_or_else(|| stepper.max_dt(&parts));
         let dt = dt_max
             .min(t_end - t)
             .min(if next_out > t { next_out - t } else { f64::INFINITY });
@@ -412,7 +415,14 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
             ));
             break;
         }
-        if let Err(e) = stepper.step(&mut parts, dt) {
+        let res = if stepper.config.pipelined_dt {
+            stepper
+                .step_predicting_dt(&mut parts, dt)
+                .map(|next| predicted = Some(next))
+        } else {
+            stepper.step(&mut parts, dt)
+        };
+        if let Err(e) = res {
             failure = Some(anyhow!("step {} at t = {t:e}, cell 0: {e}", stepper.stats.steps));
             break;
         }

@@ -8,9 +8,14 @@ use csph_runtime::{DecompositionConfig, Mode, Placement};
 use std::path::{Path, PathBuf};
 
 fn sedov() -> LoadedScene {
+    sedov_with(&[])
+}
+
+fn sedov_with(extra: &[&str]) -> LoadedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/sedov2d.toml");
     let set: Vec<String> = ["lattice.spacing=0.025", "t_end=0.01", "output.snapshot_every=0"]
         .iter()
+        .chain(extra)
         .map(|s| s.to_string())
         .collect();
     load_scene(&path, &set).expect("scene")
@@ -38,7 +43,17 @@ fn opts(out: Option<PathBuf>, cfg: DecompositionConfig) -> ParallelOptions {
 
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
-    let loaded = sedov();
+    resumes_exactly(&sedov(), "resume");
+}
+
+/// The pipelined time step decides the checkpoint's command before the step's end reports
+/// are in; the checkpoint still holds the whole state.
+#[test]
+fn resumed_pipelined_run_equals_uninterrupted_run() {
+    resumes_exactly(&sedov_with(&["method.pipelined_dt=true"]), "resume-pipelined");
+}
+
+fn resumes_exactly(loaded: &LoadedScene, name: &str) {
     // flow mode: generators move (deterministically) and particles migrate
     let cfg = DecompositionConfig {
         cells: 4,
@@ -48,15 +63,15 @@ fn resumed_run_equals_uninterrupted_run() {
         checkpoint_every: 7,
         ..Default::default()
     };
-    let whole = run_parallel_loaded(&loaded, &opts(None, cfg.clone())).expect("uninterrupted run");
+    let whole = run_parallel_loaded(loaded, &opts(None, cfg.clone())).expect("uninterrupted run");
     let steps = whole.outcome.summary.steps;
     assert!(
         steps > 14,
         "only {steps} steps: the last checkpoint must leave steps to resume"
     );
     // a second, identical run leaves its last checkpoint (step 7k < steps) in its folder ...
-    let dir = scratch("resume");
-    run_parallel_loaded(&loaded, &opts(Some(dir.clone()), cfg)).expect("run with checkpoints");
+    let dir = scratch(name);
+    run_parallel_loaded(loaded, &opts(Some(dir.clone()), cfg)).expect("run with checkpoints");
     assert!(dir.join("checkpoint.bin").exists());
     assert!(
         !dir.join("checkpoint.bin.tmp").exists(),

@@ -178,3 +178,30 @@ fn hourglass_control_is_decomposition_invariant() {
     let d = max_diff(&run(&[]), &run(&["method.hourglass_stiffness=0"]));
     assert!(d > 1e-4, "the hourglass control changes the state by only {d:e}");
 }
+
+/// The pipelined time step (`method.pipelined_dt`: dt from the predicted state after the
+/// drift, decided while the cells compute their forces, rebuilds from a look-ahead checked
+/// after the next drift) keeps the invariance against the single-cell driver, which follows
+/// the same rule, on the hard cases too (Noh's stagnation shock).
+#[test]
+fn pipelined_time_step_is_decomposition_invariant() {
+    let noh = ["lattice.spacing=0.05", "t_end=0.1", "method.pipelined_dt=true"];
+    check("noh2d.toml", &noh, &[1, 4, 16]);
+    let sod = ["lattice.spacing=0.01", "t_end=0.08"];
+    let piped: Vec<&str> = sod.iter().copied().chain(["method.pipelined_dt=true"]).collect();
+    check("sod.toml", &piped, &[1, 4, 16]);
+    // the rule is in force: its step sequence is not the end-of-step rule's
+    let run = |set: &[&str]| {
+        run_loaded(
+            &scene("sod.toml", set),
+            &RunOptions {
+                no_output: true,
+                ..Default::default()
+            },
+        )
+        .expect("single-cell run")
+        .snapshot
+    };
+    let d = max_diff(&run(&sod), &run(&piped));
+    assert!(d > 1e-8, "the pipelined step changes the Sod state by only {d:e}");
+}

@@ -51,6 +51,11 @@ pub struct StepperConfig {
     pub cfl: f64,
     /// Neighbour-list skin as a fraction of h.
     pub skin: f64,
+    /// Take the next step's size from the predicted state of this step (after the drift
+    /// and the state phase, with the previous force pass's rates) instead of from the state
+    /// at the end of the step: [`Self::step_predicting_dt`]. A runtime can then reduce the
+    /// global minimum while the force pass runs, without a per-step barrier.
+    pub pipelined_dt: bool,
 }
 
 /// Counters of the work done (for benchmarks and reports).
@@ -281,6 +286,21 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         self.update_state(p)?;
         self.stats.steps += 1;
         Ok(())
+    }
+
+    /// One whole step of size `dt`, returning [`Self::max_dt`] of the predicted state (after
+    /// the drift and the state phase, before the force pass): the next step's size under
+    /// [`StepperConfig::pipelined_dt`]. The rates it uses are the previous force pass's.
+    pub fn step_predicting_dt(&mut self, p: &mut Particles<D>, dt: f64) -> Result<(f64, usize), PhysicsError> {
+        self.kick_drift(p, dt);
+        self.update_state(p)?;
+        let next = self.max_dt(p);
+        self.prepare_neighbours(p)?;
+        self.compute_rates(p);
+        self.kick(p, dt);
+        self.update_state(p)?;
+        self.stats.steps += 1;
+        Ok(next)
     }
 
     /// Phase 1: half kick, drift, and prediction of the end-of-step state.
@@ -661,29 +681,43 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// the criterion of [`Self::needs_rebuild`]. A runtime that decides rebuilds collectively at
     /// the end of a step (for the next one) uses this instead of the test after the drift.
     pub fn needs_rebuild_within(&self, p: &Particles<D>, dt: f64) -> bool {
+        self.need_rebuild || self.x_build.len() != p.len() || self.lookahead(p, dt, false)
+    }
+
+    /// [`Self::needs_rebuild_within`] for a list about to be rebuilt from the current
+    /// positions and smoothing lengths (a pipelined runtime votes on a rebuild step before
+    /// its rebuild): only the next step's displacement and growth count.
+    pub fn needs_rebuild_within_fresh(&self, p: &Particles<D>, dt: f64) -> bool {
+        self.lookahead(p, dt, true)
+    }
+
+    fn lookahead(&self, p: &Particles<D>, dt: f64, fresh: bool) -> bool {
         let half_support = 0.5 * K::SUPPORT;
         let half_skin = 0.5 * self.config.skin;
         let eta = self.config.eta;
         let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
-        self.need_rebuild
-            || self.x_build.len() != p.len()
-            || (0..p.len()).any(|i| {
-                let moved = (p.x[i] - self.x_build[i]).norm() + dt * p.v[i].norm() + 0.5 * dt * dt * p.dvdt[i].norm();
-                let rho_pred = p.rho[i] + dt * p.drhodt[i];
-                let h_pred = if rho_pred > 0.0 {
-                    let vol = p.m[i] / rho_pred;
-                    eta * match D {
-                        1 => vol,
-                        2 => vol.sqrt(),
-                        _ => vol.cbrt(),
-                    }
-                } else {
-                    f64::INFINITY
-                };
-                let grown = (p.h[i].max(h_pred) - self.h_build[i]).max(0.0);
-                let need = moved + half_support * grown;
-                need.is_nan() || need > half_skin * self.h_build[i]
-            })
+        (0..p.len()).any(|i| {
+            let (x0, h0) = if fresh {
+                (p.x[i], p.h[i])
+            } else {
+                (self.x_build[i], self.h_build[i])
+            };
+            let moved = (p.x[i] - x0).norm() + dt * p.v[i].norm() + 0.5 * dt * dt * p.dvdt[i].norm();
+            let rho_pred = p.rho[i] + dt * p.drhodt[i];
+            let h_pred = if rho_pred > 0.0 {
+                let vol = p.m[i] / rho_pred;
+                eta * match D {
+                    1 => vol,
+                    2 => vol.sqrt(),
+                    _ => vol.cbrt(),
+                }
+            } else {
+                f64::INFINITY
+            };
+            let grown = (p.h[i].max(h_pred) - h0).max(0.0);
+            let need = moved + half_support * grown;
+            need.is_nan() || need > half_skin * h0
+        })
     }
 
     /// The half-step deviatoric stresses `S½` of the current step (solid scenes; empty

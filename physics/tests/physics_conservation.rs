@@ -60,6 +60,7 @@ fn stepper<const D: usize, K: Kernel, S: PairScheme<D>>(k: K, s: S, periodic: bo
             eta: 1.3,
             cfl: 0.3,
             skin: 0.2,
+            pipelined_dt: false,
         },
         eos,
         domain,

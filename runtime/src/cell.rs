@@ -15,6 +15,17 @@
 //! Second order adds a gradient exchange: gradients_local → await state halos →
 //! gradients_external → send gradient halos → forces_local → await → forces_external.
 //!
+//! **Pipelined time step** (the scene's `method.pipelined_dt`): right after phase 1 the cell
+//! sends the coordinator an early report: its candidate for the next step from the predicted
+//! state, the look-ahead skin test for that step, and whether this step's own pair list is
+//! already stale (the exact test after the drift). The coordinator decides the next command
+//! from those while the cells run phases 2–4, so a cell that finishes its step usually finds
+//! the next command waiting: cells are held to each other's pace only through their halos,
+//! not through a barrier over all cells. Before a plain step the cell keeps a copy of its
+//! state; when a command says the last step's list was stale somewhere, every cell restores
+//! that copy and takes the step again as a rebuild step (its messages tagged apart from the
+//! first attempt's), then goes on with the command.
+//!
 //! On an emulated network ([`crate::emulate`]) every phase is booked in virtual seconds: a
 //! compute or exchange phase costs the CPU time it used on its thread, a wait lasts until the
 //! virtual arrival of the awaited messages.
@@ -35,8 +46,8 @@ use csph_physics::store::Particles;
 use crate::emulate::ActorClock;
 use crate::geometry::{GeneratorGrid, Link, link_needs};
 use crate::message::{
-    Adoption, Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch, StepCommand,
-    StepReport, Topology, TraceEvent,
+    Adoption, EarlyReport, Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch,
+    StepCommand, StepReport, Topology, TraceEvent,
 };
 use crate::probe::{ProbeSample, ProbeSpec, best_sample};
 use crate::transport::{Envelope, Receiver, Transport, encoded_len};
@@ -123,7 +134,25 @@ pub(crate) struct Cell<const D: usize, K: Kernel, S: PairScheme<D>, T: Transport
     pub probes: Arc<Vec<ProbeSpec<D>>>,
     /// The combining tree of commands, reports and rebuild rounds.
     pub tree: Tree,
+    /// Pipelined time step (the stepper's `pipelined_dt`): an early report after the drift,
+    /// and a plain step can be redone as a rebuild step.
+    pipelined: bool,
+    /// Pipelined: the state before the last plain step, kept until the next command says
+    /// whether that step stands.
+    saved: Option<Saved<D>>,
+    /// The last step's command (what a redo takes again).
+    last_cmd: Option<StepCommand<D>>,
 }
+
+/// A cell's state before a plain step of a pipelined run.
+struct Saved<const D: usize> {
+    p: Particles<D>,
+    steps: u64,
+    failures: u64,
+}
+
+/// Marks the messages of a redone step, so that none can be taken for the first attempt's.
+const REDO_TAG: u64 = 1 << 62;
 
 impl<const D: usize, K, S, T> Cell<D, K, S, T>
 where
@@ -151,7 +180,11 @@ where
         stepper.self_images = false;
         stepper.invalidate();
         let clock = transport.virtual_clocks().map(|c| ActorClock::new(c, id));
+        let pipelined = stepper.config.pipelined_dt;
         Cell {
+            pipelined,
+            saved: None,
+            last_cmd: None,
             id,
             coordinator: n_cells,
             writer: n_cells + 1,
@@ -410,6 +443,8 @@ where
         let mut command = cmd.clone();
         command.snapshot = None;
         command.checkpoint = false;
+        // any redo of the last step was done here
+        command.redo = None;
         let a = self.adoption(command);
         let trace = std::mem::take(&mut self.trace);
         if !trace.is_empty() {
@@ -458,6 +493,12 @@ where
                 }
                 self.book("forward command", Cat::Exchange, t);
             }
+            match cmd.redo.clone() {
+                Some(gens) => self.redo_last(gens, &mut last_report).await?,
+                // the last step stands
+                None => self.saved = None,
+            }
+            self.step = cmd.step;
             if let Some(k) = cmd.snapshot {
                 self.send_frame(FramePurpose::Snapshot(k))?;
             }
@@ -482,79 +523,125 @@ where
                     self.move_emulated(&cmd, to_rank)?;
                 }
             }
-            let flow = self.step_once(&cmd).await?;
-            let t1 = self.stamp();
+            self.take_step(&cmd, false, latency, &mut last_report).await?;
+        }
+    }
+
+    /// The last step again, as a rebuild step on `gens`, from the state saved before it
+    /// (pipelined time step: its pair list was stale somewhere after the drift).
+    async fn redo_last(&mut self, gens: Vec<Vector<D>>, last_report: &mut Stamp) -> Result<(), String> {
+        let t = self.stamp();
+        let (Some(saved), Some(mut cmd)) = (self.saved.take(), self.last_cmd.take()) else {
+            return Err(format!(
+                "step {}, cell {}: asked to redo a step whose state was not kept",
+                self.step, self.id
+            ));
+        };
+        self.p = saved.p;
+        self.stepper.stats.steps = saved.steps;
+        self.stepper.failures = saved.failures;
+        self.stepper.invalidate();
+        self.time -= cmd.dt;
+        self.book("restore for redo", Cat::Compute, t);
+        cmd.rebuild = true;
+        cmd.generators = Some(gens);
+        cmd.snapshot = None;
+        cmd.checkpoint = false;
+        cmd.placement = None;
+        cmd.redo = None;
+        self.step = cmd.step;
+        self.take_step(&cmd, true, 0.0, last_report).await
+    }
+
+    /// Takes the step `cmd` (again when `redo`) and reports its end up the tree.
+    async fn take_step(
+        &mut self,
+        cmd: &StepCommand<D>,
+        redo: bool,
+        latency: f64,
+        last_report: &mut Stamp,
+    ) -> Result<(), String> {
+        let cmd = cmd.clone();
+        let flow = self.step_once(&cmd, redo).await?;
+        let t1 = self.stamp();
+        // pipelined: the next step was decided from the early report
+        let early = self.pipelined && cmd.step > 0;
+        let (dt, rebuild) = if early {
+            (f64::INFINITY, false)
+        } else {
             let (dt, _) = self.stepper.max_dt(&self.p);
-            let rebuild = !self.p.is_empty() && self.stepper.needs_rebuild_within(&self.p, dt);
-            let totals = cmd.want_totals.then(|| Totals::of(&self.p, &self.stepper.walls));
-            let probes: Vec<Option<ProbeSample>> = if cmd.probe {
-                self.probes
-                    .iter()
-                    .map(|s| best_sample(s, &self.p, &self.domain))
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            let radius = if self.p.is_empty() {
-                0.0
-            } else {
-                let g = self.generator;
-                (self.p.x.iter().map(|x| (x - g).norm_squared()).sum::<f64>() / self.p.len() as f64).sqrt()
-            };
-            self.book("dt, skin test, totals, probes", Cat::Compute, t1);
-            let now = self.stamp();
-            let total_s = match self.clock {
-                // what the books of this report cover
-                Some(_) => self.booked_to - last_report.vt,
-                None => (now.wall - last_report.wall).as_secs_f64(),
-            };
-            let report = StepReport {
-                cell: self.id as u32,
-                step: cmd.step,
-                dt,
-                rebuild,
-                totals,
-                n: self.p.len(),
-                radius,
-                flow,
-                compute_s: self.compute_s,
-                wait_s: self.wait_s,
-                exchange_s: self.exchange_s,
-                total_s,
-                command_latency_s: latency,
-                probes,
-            };
-            last_report = Stamp {
-                vt: self.booked_to,
-                ..now
-            };
-            (self.compute_s, self.wait_s, self.exchange_s) = (0.0, 0.0, 0.0);
-            // the subtree's reports, merging and sending belong to the next report's books
-            let step = cmd.step;
-            let mut batch = vec![report];
-            let kids = self.tree.children(self.id);
-            let mut t = now;
-            if !kids.is_empty() {
-                let got = self
-                    .gather_children(
-                        "await subtree reports",
-                        Some(now),
-                        |m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)),
-                    )
-                    .await?;
-                t = self.stamp();
-                for msg in got {
-                    if let Message::Reports(v) = msg {
-                        batch.extend(v);
-                    }
+            (dt, !self.p.is_empty() && self.stepper.needs_rebuild_within(&self.p, dt))
+        };
+        let totals = cmd.want_totals.then(|| Totals::of(&self.p, &self.stepper.walls));
+        let probes: Vec<Option<ProbeSample>> = if cmd.probe {
+            self.probes
+                .iter()
+                .map(|s| best_sample(s, &self.p, &self.domain))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let radius = if self.p.is_empty() {
+            0.0
+        } else {
+            let g = self.generator;
+            (self.p.x.iter().map(|x| (x - g).norm_squared()).sum::<f64>() / self.p.len() as f64).sqrt()
+        };
+        self.book("dt, skin test, totals, probes", Cat::Compute, t1);
+        let now = self.stamp();
+        let total_s = match self.clock {
+            // what the books of this report cover
+            Some(_) => self.booked_to - last_report.vt,
+            None => (now.wall - last_report.wall).as_secs_f64(),
+        };
+        let report = StepReport {
+            cell: self.id as u32,
+            step: cmd.step,
+            dt,
+            rebuild,
+            totals,
+            n: self.p.len(),
+            radius,
+            flow,
+            compute_s: self.compute_s,
+            wait_s: self.wait_s,
+            exchange_s: self.exchange_s,
+            total_s,
+            command_latency_s: latency,
+            probes,
+        };
+        *last_report = Stamp {
+            vt: self.booked_to,
+            ..now
+        };
+        (self.compute_s, self.wait_s, self.exchange_s) = (0.0, 0.0, 0.0);
+        // the subtree's reports, merging and sending belong to the next report's books
+        let step = cmd.step;
+        let mut batch = vec![report];
+        let kids = self.tree.children(self.id);
+        let mut t = now;
+        if !kids.is_empty() {
+            let got = self
+                .gather_children(
+                    "await subtree reports",
+                    Some(now),
+                    |m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)),
+                )
+                .await?;
+            t = self.stamp();
+            for msg in got {
+                if let Message::Reports(v) = msg {
+                    batch.extend(v);
                 }
             }
-            self.send(self.tree.parent(self.id), Message::Reports(batch))?;
-            self.book("report up the tree", Cat::Exchange, t);
-            if cmd.step > 0 {
-                self.time += cmd.dt;
-            }
         }
+        self.send(self.tree.parent(self.id), Message::Reports(batch))?;
+        self.book("report up the tree", Cat::Exchange, t);
+        if cmd.step > 0 {
+            self.time += cmd.dt;
+        }
+        self.last_cmd = Some(cmd);
+        Ok(())
     }
 
     fn send_frame(&mut self, purpose: FramePurpose) -> Result<(), String> {
@@ -576,8 +663,9 @@ where
     }
 
     /// One step; returns the matter's mass-weighted displacement.
-    async fn step_once(&mut self, cmd: &StepCommand<D>) -> Result<Vector<D>, String> {
+    async fn step_once(&mut self, cmd: &StepCommand<D>, redo: bool) -> Result<Vector<D>, String> {
         if let Some(f) = injected_fault()
+            && !f.stale
             && f.cell == self.id
             && f.step == cmd.step
         {
@@ -592,7 +680,18 @@ where
         }
         let initial = cmd.step == 0;
         let dt = cmd.dt;
+        // the step's messages; a redo's cannot be mistaken for the first attempt's
+        let tag = if redo { cmd.step | REDO_TAG } else { cmd.step };
         let mut flow = Vector::<D>::zeros();
+        if self.pipelined && !initial && !cmd.rebuild {
+            let t = self.stamp();
+            self.saved = Some(Saved {
+                p: self.p.clone(),
+                steps: self.stepper.stats.steps,
+                failures: self.stepper.failures,
+            });
+            self.book("keep state for a redo", Cat::Compute, t);
+        }
         let t = self.stamp();
         if !initial {
             self.stepper.kick_drift(&mut self.p, dt);
@@ -610,6 +709,9 @@ where
             .update_state(&mut self.p)
             .map_err(|e| self.phys("state", e))?;
         self.book("kick-drift, state", Cat::Compute, t);
+        if self.pipelined && !initial && !redo {
+            self.early_report(cmd)?;
+        }
 
         if cmd.rebuild {
             let gens = cmd
@@ -618,7 +720,7 @@ where
                 .filter(|g| g.len() > self.id)
                 .ok_or_else(|| format!("step {}, cell {}: a rebuild without generators", cmd.step, self.id))?;
             self.generator = gens[self.id];
-            self.rebuild_phase(cmd.step, gens).await?;
+            self.rebuild_phase(tag, gens).await?;
         } else {
             let t = self.stamp();
             for l in 0..self.links.len() {
@@ -644,7 +746,7 @@ where
                     st.failed = idx.iter().map(|&i| sf.failed[i as usize]).collect();
                 }
                 let msg = Message::HaloState {
-                    step: cmd.step,
+                    step: tag,
                     offset: self.links[l].offset,
                     state: st,
                 };
@@ -659,7 +761,7 @@ where
                 self.stepper.gradients_local(&mut self.p);
             }
             self.book("gradients, own pairs", Cat::Compute, t);
-            self.receive_halos(cmd.step, cmd.rebuild).await?;
+            self.receive_halos(tag, cmd.rebuild).await?;
             let t = self.stamp();
             if has {
                 for l in 0..self.links.len() {
@@ -689,7 +791,7 @@ where
                     g.f_def = idx.iter().map(|&i| sf.f_def[i as usize]).collect();
                 }
                 let msg = Message::HaloGrad {
-                    step: cmd.step,
+                    step: tag,
                     offset: self.links[l].offset,
                     grad: g,
                 };
@@ -701,14 +803,14 @@ where
                 self.stepper.forces_local(&mut self.p);
             }
             self.book("forces, own pairs", Cat::Compute, t);
-            self.receive_gradients(cmd.step).await?;
+            self.receive_gradients(tag).await?;
         } else {
             let t = self.stamp();
             if has {
                 self.stepper.forces_local(&mut self.p);
             }
             self.book("forces, own pairs", Cat::Compute, t);
-            self.receive_halos(cmd.step, cmd.rebuild).await?;
+            self.receive_halos(tag, cmd.rebuild).await?;
         }
         let t = self.stamp();
         if has {
@@ -726,6 +828,36 @@ where
         }
         self.book("forces, halo pairs; kick", Cat::Compute, t);
         Ok(flow)
+    }
+
+    /// Pipelined time step: right after the drift and state phase, the next step's candidate
+    /// (from the predicted state and the previous force pass's rates), the look-ahead skin
+    /// test for it, and whether this step's pair list is already stale, to the coordinator.
+    fn early_report(&mut self, cmd: &StepCommand<D>) -> Result<(), String> {
+        let t = self.stamp();
+        let has = !self.p.is_empty();
+        let (dt, _) = self.stepper.max_dt(&self.p);
+        // a rebuild step builds its list from the positions now: only the next step counts
+        let rebuild = has
+            && if cmd.rebuild {
+                self.stepper.needs_rebuild_within_fresh(&self.p, dt)
+            } else {
+                self.stepper.needs_rebuild_within(&self.p, dt)
+            };
+        let injected = injected_fault().is_some_and(|f| f.stale && f.cell == self.id && f.step == cmd.step);
+        let stale = !cmd.rebuild && ((has && self.stepper.needs_rebuild(&self.p)) || injected);
+        let report = EarlyReport {
+            cell: self.id as u32,
+            step: cmd.step,
+            dt,
+            rebuild,
+            stale,
+        };
+        self.book("dt, skin tests (pipelined)", Cat::Compute, t);
+        let t = self.stamp();
+        self.send(self.coordinator, Message::Early(report))?;
+        self.book("early report", Cat::Exchange, t);
+        Ok(())
     }
 
     /// Sends a cell-to-cell message; to itself it goes straight to the stash.
@@ -852,7 +984,7 @@ where
     }
 
     /// Geometry report, halo band, the links this cell's particles need, new links,
-    /// migration, pair-list rebuild, halo choice and full halos.
+    /// migration, pair-list rebuild, halo choice and full halos; `step` tags the messages.
     async fn rebuild_phase(&mut self, step: u64, gens: &[Vector<D>]) -> Result<(), String> {
         let t = self.stamp();
         let g = self.generator;
@@ -917,8 +1049,8 @@ where
                 down[child - kids.start].push((c, topo));
             } else {
                 return Err(format!(
-                    "step {step}, cell {}: links of cell {c}, not in its subtree",
-                    self.id
+                    "step {}, cell {}: links of cell {c}, not in its subtree",
+                    self.step, self.id
                 ));
             }
         }
@@ -926,7 +1058,7 @@ where
             self.send(child, Message::Topology(v))?;
         }
         self.book("pass links down", Cat::Exchange, t);
-        let topo = mine.ok_or_else(|| format!("step {step}, cell {}: no links for this cell", self.id))?;
+        let topo = mine.ok_or_else(|| format!("step {}, cell {}: no links for this cell", self.step, self.id))?;
         self.links = topo.links;
         self.band = topo.band;
         let n_links = self.links.len();
@@ -963,8 +1095,8 @@ where
                         .position(|l| l.peer == target.cell && l.offset == target.offset)
                         .ok_or_else(|| {
                             format!(
-                                "step {step}, cell {}: particle {i} goes to cell {} on no link",
-                                self.id, target.cell
+                                "step {}, cell {}: particle {i} goes to cell {} on no link",
+                                self.step, self.id, target.cell
                             )
                         })?;
                     (target.cell, shifts[l])
@@ -1089,9 +1221,12 @@ fn copy_particle<const D: usize>(from: &Particles<D>, i: usize, shift: &Vector<D
 
 /// A fault to inject for tests of the failure paths: `CSPH_INJECT_FAULT=fail:CELL:STEP` makes
 /// cell CELL fail at step STEP as a physics error would; `die:CELL:STEP` ends the whole
-/// process there at once (a rank that dies). Unset or malformed: no fault.
+/// process there at once (a rank that dies); `stale:CELL:STEP` makes cell CELL report its
+/// pair list stale after the drift of step STEP (pipelined time step), so that the step is
+/// redone. Unset or malformed: no fault.
 struct Fault {
     die: bool,
+    stale: bool,
     cell: usize,
     step: u64,
 }
@@ -1102,14 +1237,15 @@ fn injected_fault() -> Option<&'static Fault> {
         .get_or_init(|| {
             let v = std::env::var("CSPH_INJECT_FAULT").ok()?;
             let mut it = v.split(':');
-            let die = match it.next()? {
-                "fail" => false,
-                "die" => true,
+            let (die, stale) = match it.next()? {
+                "fail" => (false, false),
+                "die" => (true, false),
+                "stale" => (false, true),
                 _ => return None,
             };
             let cell = it.next()?.parse().ok()?;
             let step = it.next()?.parse().ok()?;
-            Some(Fault { die, cell, step })
+            Some(Fault { die, stale, cell, step })
         })
         .as_ref()
 }

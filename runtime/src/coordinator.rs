@@ -4,6 +4,12 @@
 //! measures the load every K steps and moves the generators, and decides snapshots,
 //! checkpoints and the end.
 //!
+//! With a pipelined time step it decides step n+1 from the cells' early reports of step n
+//! (sent after their drift) and sends the command while they compute their forces; the
+//! end-of-step reports (totals, probes, timings) follow and feed the next decisions one step
+//! later. A step whose pair list turned out stale after the drift is redone as a rebuild step
+//! before the next one ([`crate::message::StepCommand::redo`]).
+//!
 //! On an emulated network its clock is virtual: it advances to the arrival of the last
 //! report and by the CPU time of its decisions; a step's `wall_s` is then the predicted step
 //! time of the emulated machine, and each step's per-rank virtual times are recorded.
@@ -19,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{BalanceMethod, DecompositionConfig, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
-use crate::message::{Message, StepCommand, StepReport, Topology};
+use crate::message::{EarlyReport, Message, StepCommand, StepReport, Topology};
 use crate::placement;
 use crate::probe::{ProbeSample, ProbeSpec};
 use crate::transport::{Envelope, Receiver, Transport};
@@ -100,8 +106,11 @@ pub struct CoordinatorState<const D: usize> {
     pub last_totals: Option<Totals<D>>,
     /// Balancing history.
     pub load_rows: Vec<LoadRow>,
-    /// Collective rebuild steps so far.
+    /// Collective rebuild steps so far (redone steps included).
     pub rebuilds: u64,
+    /// Steps redone because the pair list was stale after the drift (pipelined time step).
+    #[serde(default)]
+    pub redos: u64,
     /// The command for the next step (stored in a checkpoint; the resumed run starts with it).
     pub next: Option<StepCommand<D>>,
     /// Per probe: the time of its next record.
@@ -134,6 +143,7 @@ impl<const D: usize> CoordinatorState<D> {
             last_totals: None,
             load_rows: Vec::new(),
             rebuilds: 0,
+            redos: 0,
             next: None,
             probe_next: Vec::new(),
             probe_rows: Vec::new(),
@@ -171,6 +181,9 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     probes: Vec<ProbeSpec<D>>,
     /// The combining tree to the cells.
     tree: Tree,
+    /// The time step is pipelined (the scene's `method.pipelined_dt`): commands are decided
+    /// from the cells' early reports; the tree must be flat.
+    pub pipelined: bool,
 }
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
@@ -211,6 +224,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             state,
             pending_msgs: Vec::new(),
             clock,
+            pipelined: false,
         }
     }
 
@@ -312,6 +326,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 stop: false,
                 placement: None,
                 probe: !self.probes.is_empty(),
+                redo: None,
             },
         };
         // a resumed run's writer gets the records so far first
@@ -329,50 +344,16 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             c.resume();
         }
         let mut vt_prev = 0.0;
+        // pipelined time step: the command of the next step, decided from the early
+        // reports and already sent
+        let mut issued = false;
+        let mut last_reports: Vec<StepReport<D>> = Vec::new();
         loop {
             let t0 = Instant::now();
-            if let Some(c) = self.clock.as_mut() {
-                // the commands leave after the decision's CPU time
-                let before = c.now();
-                c.charge();
-                tracing::debug!(
-                    step = cmd.step,
-                    decision_cpu_us = (c.now() - before) * 1e6,
-                    "coordinator decision"
-                );
+            if !issued {
+                self.issue(&cmd, true)?;
             }
-            let old_rank_of = match &cmd.placement {
-                Some(pl) => {
-                    // later sends (links, the next commands) go to the new ranks; this
-                    // command still reaches each cell where it is now
-                    self.transport.apply_placement(cmd.step, pl);
-                    let old = std::mem::replace(&mut self.rank_of, pl.iter().map(|&r| r as usize).collect());
-                    Some(old)
-                }
-                None => None,
-            };
-            match &old_rank_of {
-                // a re-placing command goes to every cell directly, where it is now
-                Some(old) => {
-                    for (c, &rank) in old.iter().enumerate() {
-                        if let Some(clock) = self.clock.as_mut() {
-                            clock.charge();
-                        }
-                        self.transport
-                            .send_to_rank(self.me(), c, rank, Message::Step(cmd.clone()))
-                            .map_err(|e| format!("coordinator: {e}"))?;
-                    }
-                }
-                None => self.send_down(&Message::Step(cmd.clone()))?,
-            }
-            if cmd.checkpoint {
-                let mut st = self.state.clone();
-                let mut next = cmd.clone();
-                next.checkpoint = false;
-                next.snapshot = None;
-                st.next = Some(next);
-                self.send(self.n + 1, Message::CheckpointMeta(Box::new(st)))?;
-            }
+            issued = false;
             if cmd.stop {
                 self.send(self.n + 1, Message::Done)?;
                 self.transport
@@ -388,16 +369,54 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 self.state.rebuilds += 1;
             }
             let step = cmd.step;
-            let mut reports: Vec<StepReport<D>> = self
-                .gather(|m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)))
-                .await?
-                .into_iter()
-                .flat_map(|m| if let Message::Reports(r) = m { r } else { Vec::new() })
-                .collect();
-            // cell order, whatever the tree
-            reports.sort_unstable_by_key(|r| r.cell);
-            if reports.len() != self.n || reports.iter().enumerate().any(|(c, r)| r.cell as usize != c) {
-                return Err(format!("step {step}: the reports do not cover every cell once"));
+            // pipelined: decide the next step from the cells' reports after their drift, and
+            // send it while they compute their forces
+            let mut next = None;
+            if self.pipelined && step > 0 {
+                let early: Vec<EarlyReport> = self
+                    .gather(|m| matches!(m, Message::Early(e) if e.step == step))
+                    .await?
+                    .into_iter()
+                    .filter_map(|m| if let Message::Early(e) = m { Some(e) } else { None })
+                    .collect();
+                let mut early = early;
+                early.sort_unstable_by_key(|e| e.cell);
+                if early.len() != self.n || early.iter().enumerate().any(|(c, e)| e.cell as usize != c) {
+                    return Err(format!("step {step}: the early reports do not cover every cell once"));
+                }
+                let (mut dt_cand, mut limiter) = (f64::INFINITY, 0);
+                for (c, e) in early.iter().enumerate() {
+                    if e.dt < dt_cand {
+                        (dt_cand, limiter) = (e.dt, c);
+                    }
+                }
+                let any_rebuild = early.iter().any(|e| e.rebuild);
+                let stale = !cmd.rebuild && early.iter().any(|e| e.stale);
+                // the generators of this step, for its redo (the decision may move them)
+                let gens_now = stale.then(|| self.state.generators.clone());
+                self.state.t += cmd.dt;
+                self.state.step = step;
+                let mut c = self.decide(dt_cand, limiter, any_rebuild, &last_reports)?;
+                c.redo = gens_now;
+                c.probe = !c.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + c.dt));
+                self.issue(&c, false)?;
+                next = Some(c);
+                issued = true;
+            }
+            let mut reports = self.gather_reports(step).await?;
+            let redo = next.as_ref().is_some_and(|c| c.redo.is_some());
+            if redo {
+                // every cell takes the step again as a rebuild step; its first reports are
+                // superseded (their timings still count: the work was done)
+                tracing::debug!(step, "pair list stale after the drift: the step is redone");
+                self.state.redos += 1;
+                self.absorb_timings(&reports);
+                self.draw_links().await?;
+                if let Some(c) = self.clock.as_mut() {
+                    c.charge();
+                }
+                self.state.rebuilds += 1;
+                reports = self.gather_reports(step).await?;
             }
             let mut wall = t0.elapsed().as_secs_f64();
             if let Some(c) = &self.clock {
@@ -406,12 +425,12 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 vt_prev = now;
                 let cells: Vec<(f64, f64, f64)> =
                     reports.iter().map(|r| (r.compute_s, r.wait_s, r.exchange_s)).collect();
-                c.clocks().record_step(step, wall, cmd.rebuild, &cells);
+                c.clocks().record_step(step, wall, cmd.rebuild || redo, &cells);
             }
             let mut st = StepStat {
                 step,
                 wall_s: wall,
-                rebuild: cmd.rebuild,
+                rebuild: cmd.rebuild || redo,
                 ..Default::default()
             };
             for r in &reports {
@@ -423,13 +442,34 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 latencies.push(r.command_latency_s);
             }
             stats.push(st);
-            if step > 0 {
-                self.state.t += cmd.dt;
+            match next {
+                Some(c) => {
+                    self.record_probes(&reports)?;
+                    self.absorb(&reports);
+                    if c.checkpoint {
+                        self.send_checkpoint_meta(&c)?;
+                    }
+                    cmd = c;
+                }
+                None => {
+                    if step > 0 {
+                        self.state.t += cmd.dt;
+                    }
+                    self.state.step = step;
+                    self.record_probes(&reports)?;
+                    self.absorb(&reports);
+                    let (mut dt_cand, mut limiter) = (f64::INFINITY, 0);
+                    for (c, r) in reports.iter().enumerate() {
+                        if r.dt < dt_cand {
+                            (dt_cand, limiter) = (r.dt, c);
+                        }
+                    }
+                    let any_rebuild = reports.iter().any(|r| r.rebuild);
+                    cmd = self.decide(dt_cand, limiter, any_rebuild, &reports)?;
+                    cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
+                }
             }
-            self.state.step = step;
-            self.record_probes(&reports)?;
-            cmd = self.decide(&reports)?;
-            cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
+            last_reports = reports;
         }
         Ok(CoordOutcome {
             state: self.state.clone(),
@@ -437,6 +477,77 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             stats,
             latencies,
         })
+    }
+
+    /// Sends a step command to the cells (a re-placing one to every cell directly, where it
+    /// is now) and, for a checkpoint when `with_meta`, the run state to the writer (a
+    /// pipelined command leaves before the state is complete: its step's reports follow).
+    fn issue(&mut self, cmd: &StepCommand<D>, with_meta: bool) -> Result<(), String> {
+        if let Some(c) = self.clock.as_mut() {
+            // the commands leave after the decision's CPU time
+            let before = c.now();
+            c.charge();
+            tracing::debug!(
+                step = cmd.step,
+                decision_cpu_us = (c.now() - before) * 1e6,
+                "coordinator decision"
+            );
+        }
+        let old_rank_of = match &cmd.placement {
+            Some(pl) => {
+                // later sends (links, the next commands) go to the new ranks; this
+                // command still reaches each cell where it is now
+                self.transport.apply_placement(cmd.step, pl);
+                let old = std::mem::replace(&mut self.rank_of, pl.iter().map(|&r| r as usize).collect());
+                Some(old)
+            }
+            None => None,
+        };
+        match &old_rank_of {
+            Some(old) => {
+                for (c, &rank) in old.iter().enumerate() {
+                    if let Some(clock) = self.clock.as_mut() {
+                        clock.charge();
+                    }
+                    self.transport
+                        .send_to_rank(self.me(), c, rank, Message::Step(cmd.clone()))
+                        .map_err(|e| format!("coordinator: {e}"))?;
+                }
+            }
+            None => self.send_down(&Message::Step(cmd.clone()))?,
+        }
+        if cmd.checkpoint && with_meta {
+            self.send_checkpoint_meta(cmd)?;
+        }
+        Ok(())
+    }
+
+    /// The run state for a checkpoint taken before `cmd`, to the writer.
+    fn send_checkpoint_meta(&mut self, cmd: &StepCommand<D>) -> Result<(), String> {
+        let mut st = self.state.clone();
+        let mut next = cmd.clone();
+        next.checkpoint = false;
+        next.snapshot = None;
+        // a resumed run starts from the cells' checkpoint frames, taken after any redo
+        next.redo = None;
+        st.next = Some(next);
+        self.send(self.n + 1, Message::CheckpointMeta(Box::new(st)))
+    }
+
+    /// The end-of-step reports of every cell, in cell order.
+    async fn gather_reports(&mut self, step: u64) -> Result<Vec<StepReport<D>>, String> {
+        let mut reports: Vec<StepReport<D>> = self
+            .gather(|m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)))
+            .await?
+            .into_iter()
+            .flat_map(|m| if let Message::Reports(r) = m { r } else { Vec::new() })
+            .collect();
+        // cell order, whatever the tree
+        reports.sort_unstable_by_key(|r| r.cell);
+        if reports.len() != self.n || reports.iter().enumerate().any(|(c, r)| r.cell as usize != c) {
+            return Err(format!("step {step}: the reports do not cover every cell once"));
+        }
+        Ok(reports)
     }
 
     /// Rebuild steps: gathers the cells' h_max, broadcasts the halo band, gathers the links
@@ -525,19 +636,12 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         Ok(())
     }
 
-    fn decide(&mut self, reports: &[StepReport<D>]) -> Result<StepCommand<D>, String> {
-        let n = self.n;
+    /// Adds a step's reports to the window's flow, compute and time sums and keeps its
+    /// totals.
+    fn absorb(&mut self, reports: &[StepReport<D>]) {
         let s = &mut self.state;
-        let mut dt_cand = f64::INFINITY;
-        let mut limiter = 0;
-        let mut any_rebuild = false;
         let mut totals: Option<Totals<D>> = None;
         for (c, r) in reports.iter().enumerate() {
-            if r.dt < dt_cand {
-                dt_cand = r.dt;
-                limiter = c;
-            }
-            any_rebuild |= r.rebuild;
             if let Some(t) = &r.totals {
                 totals = Some(match totals {
                     Some(acc) => acc.add(t),
@@ -545,15 +649,39 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 });
             }
             s.flow_acc[c] += r.flow;
-            s.compute_acc[c] += r.compute_s;
-            s.total_acc[c] += r.total_s;
         }
+        self.absorb_timings(reports);
+        let s = &mut self.state;
         if totals.is_some() {
             s.last_totals = totals;
             if s.start_totals.is_none() {
                 s.start_totals = totals;
             }
         }
+    }
+
+    /// Adds a step's compute and total times to the window's sums.
+    fn absorb_timings(&mut self, reports: &[StepReport<D>]) {
+        let s = &mut self.state;
+        for (c, r) in reports.iter().enumerate() {
+            s.compute_acc[c] += r.compute_s;
+            s.total_acc[c] += r.total_s;
+        }
+    }
+
+    /// The next command, after step `state.step` ending at `state.t`: the step size from the
+    /// cells' candidates (`dt_cand`, from cell `limiter`), a rebuild when some cell voted
+    /// for one or the window ends, snapshots, checkpoints and the end. `reports` (the latest
+    /// end-of-step reports) give the cells' extents and sizes for the balancer.
+    fn decide(
+        &mut self,
+        dt_cand: f64,
+        limiter: usize,
+        any_rebuild: bool,
+        reports: &[StepReport<D>],
+    ) -> Result<StepCommand<D>, String> {
+        let n = self.n;
+        let s = &mut self.state;
         let (t, t_end) = (s.t, self.t_end);
         let mut snapshot = None;
         if self.snapshot_every > 0.0 && t >= s.next_out - 1e-12 * t_end.max(1.0) {
@@ -574,6 +702,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             stop: false,
             placement: None,
             probe: false,
+            redo: None,
         };
         if t >= t_end * (1.0 - 1e-12) {
             cmd.stop = true;
@@ -652,6 +781,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             if let Some(threshold) = self.config.replace
                 && ranks > 1
                 && rmax > 0.0
+                && reports.len() == n
             {
                 // the cells' compute over the window (or their particles), on the
                 // generators they will have

@@ -163,6 +163,8 @@ pub struct RunResult<const D: usize> {
     pub wall_s: f64,
     /// Collective rebuild steps.
     pub rebuilds: u64,
+    /// Steps redone as rebuild steps (pipelined time step: the look-ahead missed a rebuild).
+    pub redos: u64,
     /// Totals at the start and at the end (reduced in cell order).
     pub start_totals: Option<Totals<D>>,
     /// Totals at the end.
@@ -501,21 +503,29 @@ where
     let coord_rx = rxs.pop().flatten();
     let mut steppers = Vec::with_capacity(n);
     let mut reach = None;
+    let mut pipelined = None;
     for (c, rx) in rxs.iter().enumerate() {
         if rx.is_some() {
             let st = make_stepper().map_err(|source| RuntimeError::Setup { cell: c, source })?;
             reach.get_or_insert(st.reach_factor());
+            pipelined.get_or_insert(st.config.pipelined_dt);
             steppers.push(Some(st));
         } else {
             steppers.push(None);
         }
     }
-    let reach = match reach {
-        Some(r) => r,
-        None => make_stepper()
-            .map_err(|source| RuntimeError::Setup { cell: 0, source })?
-            .reach_factor(),
+    let (reach, pipelined) = match (reach, pipelined) {
+        (Some(r), Some(p)) => (r, p),
+        _ => {
+            let st = make_stepper().map_err(|source| RuntimeError::Setup { cell: 0, source })?;
+            (st.reach_factor(), st.config.pipelined_dt)
+        }
     };
+    // a pipelined time step sends commands and reports directly: a cell that forwarded them
+    // down or merged them up the tree would hold its subtree to its own pace every step
+    let fanout = if pipelined { 0 } else { cfg.tree_fanout };
+    let mut coord_cfg = cfg.clone();
+    coord_cfg.tree_fanout = fanout;
     // cells that may move here later find a stepper and their receiver in the pool
     let host = match host {
         Some(h) => {
@@ -557,8 +567,8 @@ where
     let gens0 = state.generators.clone();
     let probes = Arc::new(spec.probes.clone());
     let coord = coord_rx.map(|rx| {
-        Coordinator::new(
-            cfg.clone(),
+        let mut c = Coordinator::new(
+            coord_cfg,
             domain,
             reach,
             spec.t_end,
@@ -568,7 +578,9 @@ where
             state,
             rank_of[..n].to_vec(),
             spec.probes.clone(),
-        )
+        );
+        c.pipelined = pipelined;
+        c
     });
     let trace_steps = cfg.trace_steps;
     let stop_probe = Arc::new(AtomicBool::new(false));
@@ -582,10 +594,9 @@ where
             cell.time = t_now;
             cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
             cell.probes = probes.clone();
-            cell.tree = tree::Tree::new(n, cfg.tree_fanout);
+            cell.tree = tree::Tree::new(n, fanout);
             handles.push(tokio::spawn(cell.run()));
         }
-        let fanout = cfg.tree_fanout;
         let host_task = host.map(|(mut hrx, pool)| {
             let transport = transport.clone();
             let probes = probes.clone();
@@ -698,6 +709,7 @@ where
         time: co.state.t,
         wall_s,
         rebuilds: co.state.rebuilds,
+        redos: co.state.redos,
         start_totals: co.state.start_totals,
         end_totals: co.state.last_totals,
         load_rows: co.state.load_rows.clone(),

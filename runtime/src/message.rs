@@ -257,6 +257,30 @@ pub struct StepCommand<const D: usize> {
     /// After this step, offer a candidate for every probe (some probe is due).
     #[serde(default)]
     pub probe: bool,
+    /// Pipelined time step only: the step just taken ran on a pair list that the test after
+    /// its drift found stale somewhere. Before this command, every cell restores its state
+    /// from before that step and takes it again as a rebuild step on these generators (the
+    /// ones in effect for it).
+    #[serde(default)]
+    pub redo: Option<Vec<Vector<D>>>,
+}
+
+/// What a cell reports right after the drift and state phase of a step when the time step is
+/// pipelined ([`csph_physics::stepper::StepperConfig::pipelined_dt`]): the coordinator
+/// decides the next step from these while the cells run their force passes.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EarlyReport {
+    /// The reporting cell.
+    pub cell: u32,
+    /// The step under way.
+    pub step: u64,
+    /// Largest stable next step of this cell from its predicted state (∞ when empty).
+    pub dt: f64,
+    /// The look-ahead skin test for the next step (from the predicted state and the
+    /// previous rates: a prediction, checked after the next drift).
+    pub rebuild: bool,
+    /// The pair list of this step is stale (test after the drift): the step must be redone.
+    pub stale: bool,
 }
 
 /// What a cell reports at the end of every step.
@@ -366,6 +390,8 @@ pub enum Message<const D: usize> {
     Abort(String),
     /// Cell → its parent in the tree: the end-of-step reports of the sender's subtree.
     Reports(Vec<StepReport<D>>),
+    /// Cell → coordinator (pipelined time step): the next step's candidates, mid-step.
+    Early(EarlyReport),
     /// Cell → its parent (rebuild steps): the largest h_max of the sender's subtree.
     Geometry(GeometryReport),
     /// Coordinator → cell, down the tree (rebuild steps): the halo band
@@ -466,6 +492,7 @@ impl<const D: usize> Message<D> {
             Message::Topology(_) => "topology",
             Message::Abort(_) => "abort",
             Message::Reports(_) => "reports",
+            Message::Early(_) => "early-report",
             Message::Geometry(_) => "geometry",
             Message::Band(_) => "band",
             Message::Needs(_) => "needs",

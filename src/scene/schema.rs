@@ -236,6 +236,15 @@ pub struct Method {
     /// springs measure from the initial positions, so they also resist large plastic flow.
     #[serde(default)]
     pub hourglass_stiffness: f64,
+    /// Take each step's size from the previous step's predicted state (after its drift, with
+    /// the rates of the force pass before) instead of from its end state; default false.
+    /// The decomposed runtime then overlaps the global time-step reduction with the force
+    /// pass instead of holding every cell at a per-step barrier, and takes the rebuild
+    /// decision from a look-ahead whose misses are caught after the drift and the step
+    /// redone as a rebuild step. The single-cell driver follows the same rule, so results
+    /// stay decomposition invariant.
+    #[serde(default)]
+    pub pipelined_dt: bool,
 }
 
 /// Keys of `[method]` used by csph only.
@@ -283,6 +292,7 @@ impl Default for Method {
             skin: default_skin(),
             artificial_stress: 0.0,
             hourglass_stiffness: 0.0,
+            pipelined_dt: false,
         }
     }
 }

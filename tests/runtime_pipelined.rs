@@ -1,0 +1,156 @@
+//! The pipelined time step (`method.pipelined_dt`): the step size comes from the predicted
+//! state after the drift, so the runtime reduces it while the cells compute their forces and
+//! no cell waits at a per-step barrier. The rebuild decision is a look-ahead from the same
+//! state; when the test after the next drift finds a pair list stale anyway, every cell takes
+//! that step again as a rebuild step from the state it kept. These tests run the real binary
+//! (the stale list is injected through `CSPH_INJECT_FAULT`, read once per process).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("csph_pipelined_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// `csph run SCENE --set ... --out OUT EXTRA...` with `fault` injected; must succeed.
+fn run(scene: &str, set: &[&str], out: &Path, extra: &[&str], fault: Option<&str>) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_csph"));
+    c.args(["run", scene, "--quiet", "--out"])
+        .arg(out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "warn");
+    for s in set {
+        c.args(["--set", s]);
+    }
+    c.args(extra);
+    match fault {
+        Some(f) => c.env("CSPH_INJECT_FAULT", f),
+        None => c.env_remove("CSPH_INJECT_FAULT"),
+    };
+    let o = c.output().expect("the csph binary runs");
+    assert!(o.status.success(), "{scene} {extra:?} failed\n{}", text(&o));
+}
+
+/// final.csv as a header and rows of numbers.
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = t.lines();
+    let head: Vec<String> = lines.next().expect("header").split(',').map(str::to_string).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().expect("number")).collect())
+        .collect();
+    (head, rows)
+}
+
+/// Largest relative difference of ρ and e, and of the velocity against the largest speed
+/// (final.csv is written in particle order whatever the cells).
+fn max_diff(a: &Path, b: &Path) -> f64 {
+    let (ha, ra) = read_csv(a);
+    let (hb, rb) = read_csv(b);
+    assert_eq!(ra.len(), rb.len(), "particle counts differ");
+    let col = |h: &[String], n: &str| {
+        h.iter()
+            .position(|c| c == n)
+            .unwrap_or_else(|| panic!("no {n} in {h:?}"))
+    };
+    let vx: Vec<(usize, usize)> = ["vx", "vy", "vz"]
+        .iter()
+        .filter(|n| ha.iter().any(|c| c == *n))
+        .map(|n| (col(&ha, n), col(&hb, n)))
+        .collect();
+    let vmax = ra
+        .iter()
+        .map(|r| vx.iter().map(|&(c, _)| r[c] * r[c]).sum::<f64>().sqrt())
+        .fold(1e-300, f64::max);
+    let mut worst: f64 = 0.0;
+    for (x, y) in ra.iter().zip(&rb) {
+        for n in ["rho", "e"] {
+            let (i, j) = (col(&ha, n), col(&hb, n));
+            worst = worst.max((x[i] - y[j]).abs() / x[i].abs().max(1e-300));
+        }
+        let d: f64 = vx.iter().map(|&(i, j)| (x[i] - y[j]).powi(2)).sum::<f64>().sqrt();
+        worst = worst.max(d / vmax);
+    }
+    worst
+}
+
+/// A number in `summary.json`'s extra fields.
+fn summary_u64(out: &Path, key: &str) -> u64 {
+    let s = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let v: serde_json::Value = serde_json::from_str(&s).expect("summary is JSON");
+    let find = |v: &serde_json::Value| v.get(key).and_then(|x| x.as_u64());
+    find(&v)
+        .or_else(|| v.get("extra").and_then(find))
+        .unwrap_or_else(|| panic!("no {key} in {s}"))
+}
+
+const SEDOV: &[&str] = &["lattice.spacing=0.025", "t_end=0.01", "method.pipelined_dt=true"];
+
+/// A step redone on every cell gives the single-cell driver's state (the redo is a rebuild
+/// step from the kept state, and a rebuild changes only the summation order), and the run
+/// counts it. Without the injection the same run redoes nothing here, so the redo is the
+/// injected one.
+#[test]
+fn a_redone_step_leaves_the_single_cell_state() {
+    let dir = scratch("redo");
+    let (single, plain, redone) = (dir.join("single"), dir.join("plain"), dir.join("redone"));
+    run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
+    run("inputs/sedov2d.toml", SEDOV, &plain, &["--cells", "4"], None);
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &redone,
+        &["--cells", "4"],
+        Some("stale:2:7"),
+    );
+    assert_eq!(summary_u64(&plain, "redos"), 0);
+    assert_eq!(summary_u64(&redone, "redos"), 1);
+    assert_eq!(summary_u64(&redone, "steps"), summary_u64(&single, "steps"));
+    // the decomposition-invariance tolerance of tests/runtime_invariance.rs (round-off from
+    // another summation order grows to ~1e-14 here)
+    for (what, out) in [("4 cells", &plain), ("4 cells with a redo", &redone)] {
+        let d = max_diff(&single.join("final.csv"), &out.join("final.csv"));
+        assert!(d <= 1e-10, "{what} vs the single-cell driver: {d:e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Balance mode moves generators every window; with the pipelined step its shifts are
+/// decided from the loads one step older, and the state is still the single-cell driver's.
+#[test]
+fn pipelined_balancing_leaves_the_single_cell_state() {
+    let dir = scratch("balance");
+    let (single, bal) = (dir.join("single"), dir.join("balance"));
+    run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &bal,
+        &[
+            "--cells",
+            "16",
+            "--threads",
+            "2",
+            "--decomposition",
+            "balance",
+            "--sigma",
+            "0.5",
+            "--balance-every",
+            "3",
+        ],
+        None,
+    );
+    let d = max_diff(&single.join("final.csv"), &bal.join("final.csv"));
+    assert!(d <= 1e-10, "16 balanced cells vs the single-cell driver: {d:e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
