@@ -278,23 +278,27 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
 
     /// One whole step of size `dt` (all phases).
     pub fn step(&mut self, p: &mut Particles<D>, dt: f64) -> Result<(), PhysicsError> {
-        self.kick_drift(p, dt);
-        self.update_state(p)?;
-        self.prepare_neighbours(p)?;
-        self.compute_rates(p);
-        self.kick(p, dt);
-        self.update_state(p)?;
-        self.stats.steps += 1;
-        Ok(())
+        self.step_with(p, dt, false).map(|_| ())
     }
 
     /// One whole step of size `dt`, returning [`Self::max_dt`] of the predicted state (after
     /// the drift and the state phase, before the force pass): the next step's size under
     /// [`StepperConfig::pipelined_dt`]. The rates it uses are the previous force pass's.
     pub fn step_predicting_dt(&mut self, p: &mut Particles<D>, dt: f64) -> Result<(f64, usize), PhysicsError> {
+        self.step_with(p, dt, true)
+            .map(|next| next.unwrap_or((f64::INFINITY, 0)))
+    }
+
+    /// The phases of one step; with `predict`, [`Self::max_dt`] of the predicted state.
+    fn step_with(
+        &mut self,
+        p: &mut Particles<D>,
+        dt: f64,
+        predict: bool,
+    ) -> Result<Option<(f64, usize)>, PhysicsError> {
         self.kick_drift(p, dt);
         self.update_state(p)?;
-        let next = self.max_dt(p);
+        let next = predict.then(|| self.max_dt(p));
         self.prepare_neighbours(p)?;
         self.compute_rates(p);
         self.kick(p, dt);

@@ -523,7 +523,7 @@ where
                     self.move_emulated(&cmd, to_rank)?;
                 }
             }
-            self.take_step(&cmd, false, latency, &mut last_report).await?;
+            self.take_step(cmd, false, latency, &mut last_report).await?;
         }
     }
 
@@ -550,18 +550,17 @@ where
         cmd.placement = None;
         cmd.redo = None;
         self.step = cmd.step;
-        self.take_step(&cmd, true, 0.0, last_report).await
+        self.take_step(cmd, true, 0.0, last_report).await
     }
 
     /// Takes the step `cmd` (again when `redo`) and reports its end up the tree.
     async fn take_step(
         &mut self,
-        cmd: &StepCommand<D>,
+        cmd: StepCommand<D>,
         redo: bool,
         latency: f64,
         last_report: &mut Stamp,
     ) -> Result<(), String> {
-        let cmd = cmd.clone();
         let flow = self.step_once(&cmd, redo).await?;
         let t1 = self.stamp();
         // pipelined: the next step was decided from the early report

@@ -362,43 +362,31 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 break;
             }
             if cmd.rebuild {
-                self.draw_links().await?;
-                if let Some(c) = self.clock.as_mut() {
-                    c.charge();
-                }
-                self.state.rebuilds += 1;
+                self.rebuild_round().await?;
             }
             let step = cmd.step;
             // pipelined: decide the next step from the cells' reports after their drift, and
             // send it while they compute their forces
             let mut next = None;
             if self.pipelined && step > 0 {
-                let early: Vec<EarlyReport> = self
+                let mut early: Vec<EarlyReport> = self
                     .gather(|m| matches!(m, Message::Early(e) if e.step == step))
                     .await?
                     .into_iter()
                     .filter_map(|m| if let Message::Early(e) = m { Some(e) } else { None })
                     .collect();
-                let mut early = early;
                 early.sort_unstable_by_key(|e| e.cell);
                 if early.len() != self.n || early.iter().enumerate().any(|(c, e)| e.cell as usize != c) {
                     return Err(format!("step {step}: the early reports do not cover every cell once"));
                 }
-                let (mut dt_cand, mut limiter) = (f64::INFINITY, 0);
-                for (c, e) in early.iter().enumerate() {
-                    if e.dt < dt_cand {
-                        (dt_cand, limiter) = (e.dt, c);
-                    }
-                }
-                let any_rebuild = early.iter().any(|e| e.rebuild);
                 let stale = !cmd.rebuild && early.iter().any(|e| e.stale);
                 // the generators of this step, for its redo (the decision may move them)
                 let gens_now = stale.then(|| self.state.generators.clone());
                 self.state.t += cmd.dt;
                 self.state.step = step;
-                let mut c = self.decide(dt_cand, limiter, any_rebuild, &last_reports)?;
+                let votes = early.iter().map(|e| (e.dt, e.rebuild));
+                let mut c = self.next_command(votes, &last_reports)?;
                 c.redo = gens_now;
-                c.probe = !c.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + c.dt));
                 self.issue(&c, false)?;
                 next = Some(c);
                 issued = true;
@@ -411,11 +399,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 tracing::debug!(step, "pair list stale after the drift: the step is redone");
                 self.state.redos += 1;
                 self.absorb_timings(&reports);
-                self.draw_links().await?;
-                if let Some(c) = self.clock.as_mut() {
-                    c.charge();
-                }
-                self.state.rebuilds += 1;
+                self.rebuild_round().await?;
                 reports = self.gather_reports(step).await?;
             }
             let mut wall = t0.elapsed().as_secs_f64();
@@ -458,15 +442,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                     self.state.step = step;
                     self.record_probes(&reports)?;
                     self.absorb(&reports);
-                    let (mut dt_cand, mut limiter) = (f64::INFINITY, 0);
-                    for (c, r) in reports.iter().enumerate() {
-                        if r.dt < dt_cand {
-                            (dt_cand, limiter) = (r.dt, c);
-                        }
-                    }
-                    let any_rebuild = reports.iter().any(|r| r.rebuild);
-                    cmd = self.decide(dt_cand, limiter, any_rebuild, &reports)?;
-                    cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
+                    cmd = self.next_command(reports.iter().map(|r| (r.dt, r.rebuild)), &reports)?;
                 }
             }
             last_reports = reports;
@@ -532,6 +508,35 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         next.redo = None;
         st.next = Some(next);
         self.send(self.n + 1, Message::CheckpointMeta(Box::new(st)))
+    }
+
+    /// A rebuild step's rounds: the links drawn, the rebuild counted.
+    async fn rebuild_round(&mut self) -> Result<(), String> {
+        self.draw_links().await?;
+        if let Some(c) = self.clock.as_mut() {
+            c.charge();
+        }
+        self.state.rebuilds += 1;
+        Ok(())
+    }
+
+    /// The next command from the cells' `(dt candidate, rebuild vote)` in cell order (the
+    /// limiter is the first cell with the smallest candidate), with its probe request.
+    fn next_command(
+        &mut self,
+        votes: impl Iterator<Item = (f64, bool)>,
+        reports: &[StepReport<D>],
+    ) -> Result<StepCommand<D>, String> {
+        let (mut dt_cand, mut limiter, mut any_rebuild) = (f64::INFINITY, 0, false);
+        for (c, (dt, rebuild)) in votes.enumerate() {
+            if dt < dt_cand {
+                (dt_cand, limiter) = (dt, c);
+            }
+            any_rebuild |= rebuild;
+        }
+        let mut cmd = self.decide(dt_cand, limiter, any_rebuild, reports)?;
+        cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
+        Ok(cmd)
     }
 
     /// The end-of-step reports of every cell, in cell order.
