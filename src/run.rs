@@ -261,6 +261,7 @@ pub fn prepare<const D: usize>(
         cfl: m.cfl,
         skin: m.skin,
         pipelined_dt: m.pipelined_dt,
+        skin_frame: m.skin_frame,
     };
     let solids = resolve_solids(loaded, eos)?;
     if !solids.is_empty() {

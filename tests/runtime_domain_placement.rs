@@ -272,3 +272,37 @@ fn a_balance_trigger_closes_windows_early_while_the_load_is_out_of_balance() {
     let first = &par.load_rows[0];
     assert!(first.imbalance > 1.05, "first window imbalance {}", first.imbalance);
 }
+
+/// One cell on the jet's periodic axis: the cell's links to its own images across y carry
+/// the periodicity, so 1 cell gives the single-cell driver's state as 4 and 16 do (a single
+/// generator once ran as if y were not periodic: 106 steps against 98). Pipelined step,
+/// to 40 ns, the counts placement.
+#[test]
+fn one_cell_on_the_periodic_jet_gives_the_single_cell_state() {
+    let loaded = scene_with(&["t_end=4e-8", "method.pipelined_dt=true"]);
+    let single = single_cell(&loaded);
+    for cells in [1, 4, 16] {
+        let opts = ParallelOptions {
+            run: RunOptions {
+                no_output: true,
+                ..Default::default()
+            },
+            decomposition: DecompositionConfig {
+                cells,
+                threads: 1,
+                mode: Mode::Static,
+                placement: Placement::Counts,
+                ..Default::default()
+            },
+            halo_delay: None,
+            emulate: None,
+        };
+        let par = run_parallel_loaded(&loaded, &opts).expect("parallel run").outcome;
+        assert_eq!(
+            par.summary.steps, single.summary.steps,
+            "{cells} cells: other step count"
+        );
+        let diff = max_diff(&single.snapshot, &par.snapshot);
+        assert!(diff <= 1e-10, "{cells} cells: max relative difference {diff:e}");
+    }
+}

@@ -150,6 +150,55 @@ fn spalling_solid_is_decomposition_invariant() {
     );
 }
 
+/// The skin test's moving frame (`method.skin_frame`, the default: displacements against
+/// the mid-range velocity of the last rebuild, one value for all cells from the coordinator,
+/// with the lab frame tried too) is in force on a flyer: the Al flyer at 400 m/s on its
+/// target (coarse, as above) takes about half the lab frame's rebuilds, in the single-cell
+/// driver and on 4 cells (measured 65 and 66 against 129), and the lab frame keeps the
+/// invariance too.
+#[test]
+fn the_moving_skin_frame_halves_a_flyers_rebuilds() {
+    let set = ["lattice.spacing=1.0e-5", "t_end=1.0e-6", "probes=[]"];
+    let lab: Vec<&str> = set.iter().copied().chain(["method.skin_frame=\"lab\""]).collect();
+    check("al_spall.toml", &lab, &[1, 4]);
+    let rebuilds = |set: &[&str], cells: usize| {
+        let loaded = scene("al_spall.toml", set);
+        let run = RunOptions {
+            no_output: true,
+            ..Default::default()
+        };
+        let summary = if cells == 0 {
+            run_loaded(&loaded, &run).expect("single-cell run").summary
+        } else {
+            let opts = ParallelOptions {
+                run,
+                decomposition: DecompositionConfig {
+                    cells,
+                    threads: 1,
+                    mode: Mode::Static,
+                    ..Default::default()
+                },
+                halo_delay: None,
+                emulate: None,
+            };
+            run_parallel_loaded(&loaded, &opts)
+                .expect("parallel run")
+                .outcome
+                .summary
+        };
+        summary.extra["rebuilds"].as_u64().expect("rebuild count")
+    };
+    for cells in [0, 4] {
+        let (moving, lab) = (rebuilds(&set, cells), rebuilds(&lab, cells));
+        // the flyer closes at 400 m/s on a target at rest: the mid-range frame halves the
+        // largest speed; 0.6 leaves room for the waves' own motion
+        assert!(
+            10 * moving < 6 * lab,
+            "{cells} cells (0: the single-cell driver): {moving} rebuilds in the moving frame, {lab} in the lab frame"
+        );
+    }
+}
+
 /// The stiffness hourglass control across cells (rubber rings, coarse, the scene's α = 20,
 /// to t = 0.004: the rings touch at t ≈ 0.0008, so this is the impact): reference positions
 /// travel with the full halos and migrants, the deformation gradients with the gradient

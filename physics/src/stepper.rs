@@ -56,6 +56,64 @@ pub struct StepperConfig {
     /// at the end of the step: [`Self::step_predicting_dt`]. A runtime can then reduce the
     /// global minimum while the force pass runs, without a per-step barrier.
     pub pipelined_dt: bool,
+    /// The frame the skin test measures displacements in ([`SkinFrame`]).
+    pub skin_frame: SkinFrame,
+}
+
+/// The frame in which the skin test measures how far particles have moved since the pair
+/// list was built.
+///
+/// A pair missing from the list can only come within range by the *relative* displacement
+/// of its two particles, and `|Δx_i − Δx_j| ≤ |Δx_i − U| + |Δx_j − U|` for any common vector
+/// `U`. So the test may measure every displacement against one reference motion `U(t)`
+/// shared by all particles (periodic images are translations and keep it; walls are
+/// barriers on each particle, not pairs). [`SkinFrame::Lab`] takes `U = 0`;
+/// [`SkinFrame::Moving`] tries both `U = 0` and `U = ∫ v_f dt`, with `v_f`, fixed at each
+/// rebuild, the mid-range `(min + max)/2` of the particle velocities per component, and
+/// keeps the list while either holds for every particle: a body in flight, or a flyer and
+/// target closing on each other, then rebuilds on its internal motion, not on its speed,
+/// and a few fast particles that skew the mid-range (a rebound off a wall) can never make
+/// it rebuild more often than the lab frame. The tests return the frames that fail as a
+/// mask ([`FRAMES_ALL`]: the list must be rebuilt), so a runtime combines its cells' masks
+/// with a bitwise or, exactly.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkinFrame {
+    /// Displacements in the lab frame (the classic Verlet test).
+    Lab,
+    /// Displacements relative to the mid-range velocity at the last rebuild.
+    #[default]
+    Moving,
+}
+
+/// Bit of the lab frame in a mask of failing skin-test frames.
+pub const FRAME_LAB: u8 = 1;
+/// Bit of the moving frame.
+pub const FRAME_MOVING: u8 = 2;
+/// Every frame fails: the pair list must be rebuilt.
+pub const FRAMES_ALL: u8 = FRAME_LAB | FRAME_MOVING;
+
+/// Component-wise mid-range `(min + max)/2` of velocities (zero for none): the reference
+/// velocity of [`SkinFrame::Moving`]. Exact and order-free, so cells can combine their
+/// ranges ([`velocity_range`]) into the same value for any decomposition.
+pub fn mid_range<const D: usize>(lo: &Vector<D>, hi: &Vector<D>) -> Vector<D> {
+    Vector::<D>::from_fn(|a, _| {
+        let m = 0.5 * (lo[a] + hi[a]);
+        if m.is_finite() { m } else { 0.0 }
+    })
+}
+
+/// Component-wise (min, max) of velocities; (+∞, −∞) for none.
+pub fn velocity_range<const D: usize>(v: &[Vector<D>]) -> (Vector<D>, Vector<D>) {
+    let mut lo = Vector::<D>::repeat(f64::INFINITY);
+    let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
+    for vi in v {
+        for a in 0..D {
+            lo[a] = lo[a].min(vi[a]);
+            hi[a] = hi[a].max(vi[a]);
+        }
+    }
+    (lo, hi)
 }
 
 /// Counters of the work done (for benchmarks and reports).
@@ -98,6 +156,17 @@ pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
     x_build: Vec<Vector<D>>,
     h_build: Vec<f64>,
     need_rebuild: bool,
+    /// Reference velocity of the skin test since the last build ([`SkinFrame`]).
+    frame_v: Vector<D>,
+    /// Reference displacement `∫ v_f dt` since the last build.
+    frame_u: Vector<D>,
+    /// The reference velocity the next build takes (set by a runtime; `None`: see
+    /// [`Self::frame_from_particles`]).
+    frame_next: Option<Vector<D>>,
+    /// At a build without a given reference velocity, take the mid-range of the own
+    /// particles' velocities (the single-cell driver); off, keep the previous one (a runtime,
+    /// whose cells must share one frame, sets it with [`Self::set_frame_velocity`]).
+    pub frame_from_particles: bool,
     /// Make periodic images locally (single-cell driver). The runtime turns this off and
     /// delivers images as halo particles.
     pub self_images: bool,
@@ -149,6 +218,10 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             x_build: Vec::new(),
             h_build: Vec::new(),
             need_rebuild: true,
+            frame_v: Vector::zeros(),
+            frame_u: Vector::zeros(),
+            frame_next: None,
+            frame_from_particles: true,
             self_images: true,
             prepass: Prepass::Stale,
             v_half: Vec::new(),
@@ -330,6 +403,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         if self.has_solids() {
             solid::kick_drift(&self.solids, p, &mut self.s_half, dt);
         }
+        self.frame_u += self.frame_v * dt;
     }
 
     /// Phase 5: second half kick from the new rates.
@@ -392,19 +466,22 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     }
 
     /// The skin test: true when some particle has moved (or its smoothing length grown) far
-    /// enough that the pair list may miss a pair. With `d_i` the displacement since the build
-    /// and `σ` the skin, the list is valid while `d_i + (S/2)·max(0, h_i − h_i,build) ≤ (σ/2)·h_i,build`
-    /// for every particle (then no pair can have entered the support `S h_ij` unseen).
+    /// enough that the pair list may miss a pair. With `d_i = |Δx_i − U|` the displacement
+    /// since the build relative to the reference motion `U` of a [`SkinFrame`] and `σ` the
+    /// skin, the list is valid while `d_i + (S/2)·max(0, h_i − h_i,build) ≤ (σ/2)·h_i,build`
+    /// for every particle in one frame (then no pair can have entered the support `S h_ij`
+    /// unseen).
     pub fn needs_rebuild(&self, p: &Particles<D>) -> bool {
-        let half_support = 0.5 * K::SUPPORT;
-        let half_skin = 0.5 * self.config.skin;
-        self.need_rebuild
-            || self.x_build.len() != p.len()
-            || (0..p.len()).any(|i| {
-                let moved = (p.x[i] - self.x_build[i]).norm();
-                let grown = (p.h[i] - self.h_build[i]).max(0.0);
-                moved + half_support * grown > half_skin * self.h_build[i]
-            })
+        self.stale_frames(p) == FRAMES_ALL
+    }
+
+    /// The frames in which [`Self::needs_rebuild`]'s test fails for some own particle
+    /// ([`FRAMES_ALL`] when the list is missing or out of date).
+    pub fn stale_frames(&self, p: &Particles<D>) -> u8 {
+        if self.need_rebuild || self.x_build.len() != p.len() {
+            return FRAMES_ALL;
+        }
+        self.failing_frames(p, 0.0, false)
     }
 
     /// Phase 3: reuse the pair list while every particle is within its skin, else rebuild.
@@ -505,6 +582,9 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         }
         self.x_build.clone_from(&p.x);
         self.h_build.clone_from(&p.h);
+        self.frame_v = self.next_frame(p);
+        self.frame_next = None;
+        self.frame_u = Vector::zeros();
         self.need_rebuild = false;
         self.stats.rebuilds += 1;
         self.stats.pairs = self.pairs.len();
@@ -680,48 +760,112 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
 
     /// The skin test one step ahead: true when a step of any size up to `dt` (from the current
     /// state and rates, as [`Self::kick_drift`] would take it) could invalidate the pair list.
-    /// It bounds the displacement by `d_i + dt |v_i| + dt²/2 |a_i|` and the smoothing length by
-    /// the larger of its current value and the one predicted from `ρ_i + dt dρ_i/dt`, then applies
-    /// the criterion of [`Self::needs_rebuild`]. A runtime that decides rebuilds collectively at
-    /// the end of a step (for the next one) uses this instead of the test after the drift.
+    /// It bounds the displacement by `d_i + dt |v_i − v_f| + dt²/2 |a_i|` (`v_f` the
+    /// reference velocity of a [`SkinFrame`], zero in the lab frame) and the smoothing length
+    /// by the larger of its current value and the one predicted from `ρ_i + dt dρ_i/dt`, then
+    /// applies the criterion of [`Self::needs_rebuild`]. A runtime that decides rebuilds
+    /// collectively at the end of a step (for the next one) uses this instead of the test
+    /// after the drift.
     pub fn needs_rebuild_within(&self, p: &Particles<D>, dt: f64) -> bool {
-        self.need_rebuild || self.x_build.len() != p.len() || self.lookahead(p, dt, false)
+        self.rebuild_frames_within(p, dt) == FRAMES_ALL
     }
 
-    /// [`Self::needs_rebuild_within`] for a list about to be rebuilt from the current
+    /// The frames in which [`Self::needs_rebuild_within`]'s test fails for some own particle:
+    /// a runtime ors its cells' masks and rebuilds when every frame fails somewhere.
+    pub fn rebuild_frames_within(&self, p: &Particles<D>, dt: f64) -> u8 {
+        if self.need_rebuild || self.x_build.len() != p.len() {
+            return FRAMES_ALL;
+        }
+        self.failing_frames(p, dt, false)
+    }
+
+    /// [`Self::rebuild_frames_within`] for a list about to be rebuilt from the current
     /// positions and smoothing lengths (a pipelined runtime votes on a rebuild step before
     /// its rebuild): only the next step's displacement and growth count.
-    pub fn needs_rebuild_within_fresh(&self, p: &Particles<D>, dt: f64) -> bool {
-        self.lookahead(p, dt, true)
+    pub fn rebuild_frames_within_fresh(&self, p: &Particles<D>, dt: f64) -> u8 {
+        self.failing_frames(p, dt, true)
     }
 
-    fn lookahead(&self, p: &Particles<D>, dt: f64, fresh: bool) -> bool {
+    /// Sets the reference velocity of the skin test from the next build on
+    /// ([`SkinFrame::Moving`]; ignored in the lab frame). A runtime gives every cell the same one.
+    pub fn set_frame_velocity(&mut self, v: Vector<D>) {
+        self.frame_next = Some(v);
+    }
+
+    /// The reference velocity a build now would take.
+    fn next_frame(&self, p: &Particles<D>) -> Vector<D> {
+        match self.config.skin_frame {
+            SkinFrame::Lab => Vector::zeros(),
+            SkinFrame::Moving => match self.frame_next {
+                Some(v) => v,
+                None if self.frame_from_particles => {
+                    let (lo, hi) = velocity_range(&p.v);
+                    mid_range(&lo, &hi)
+                }
+                None => self.frame_v,
+            },
+        }
+    }
+
+    /// The frames in which some own particle fails the skin test after a further step of up
+    /// to `dt` (0: now), from the build (`fresh`: from a build at the current state).
+    fn failing_frames(&self, p: &Particles<D>, dt: f64, fresh: bool) -> u8 {
         let half_support = 0.5 * K::SUPPORT;
         let half_skin = 0.5 * self.config.skin;
         let eta = self.config.eta;
         let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
-        (0..p.len()).any(|i| {
+        // the moving frame's reference motion so far and its velocity over the next step
+        let (u, vf) = if fresh {
+            (Vector::<D>::zeros(), self.next_frame(p))
+        } else {
+            (self.frame_u, self.frame_v)
+        };
+        let mut failed = match self.config.skin_frame {
+            SkinFrame::Lab => FRAME_MOVING,
+            SkinFrame::Moving => 0,
+        };
+        for i in 0..p.len() {
+            if failed == FRAMES_ALL {
+                break;
+            }
             let (x0, h0) = if fresh {
                 (p.x[i], p.h[i])
             } else {
                 (self.x_build[i], self.h_build[i])
             };
-            let moved = (p.x[i] - x0).norm() + dt * p.v[i].norm() + 0.5 * dt * dt * p.dvdt[i].norm();
-            let rho_pred = p.rho[i] + dt * p.drhodt[i];
-            let h_pred = if rho_pred > 0.0 {
-                let vol = p.m[i] / rho_pred;
-                eta * match D {
-                    1 => vol,
-                    2 => vol.sqrt(),
-                    _ => vol.cbrt(),
-                }
+            let grown = if dt > 0.0 {
+                let rho_pred = p.rho[i] + dt * p.drhodt[i];
+                let h_pred = if rho_pred > 0.0 {
+                    let vol = p.m[i] / rho_pred;
+                    eta * match D {
+                        1 => vol,
+                        2 => vol.sqrt(),
+                        _ => vol.cbrt(),
+                    }
+                } else {
+                    f64::INFINITY
+                };
+                (p.h[i].max(h_pred) - h0).max(0.0)
             } else {
-                f64::INFINITY
+                (p.h[i] - h0).max(0.0)
             };
-            let grown = (p.h[i].max(h_pred) - h0).max(0.0);
-            let need = moved + half_support * grown;
-            need.is_nan() || need > half_skin * h0
-        })
+            let ahead = 0.5 * dt * dt * p.dvdt[i].norm();
+            let budget = half_skin * h0 - half_support * grown;
+            let dx = p.x[i] - x0;
+            if failed & FRAME_LAB == 0 {
+                let need = dx.norm() + dt * p.v[i].norm() + ahead;
+                if need.is_nan() || need > budget {
+                    failed |= FRAME_LAB;
+                }
+            }
+            if failed & FRAME_MOVING == 0 {
+                let need = (dx - u).norm() + dt * (p.v[i] - vf).norm() + ahead;
+                if need.is_nan() || need > budget {
+                    failed |= FRAME_MOVING;
+                }
+            }
+        }
+        failed
     }
 
     /// The half-step deviatoric stresses `S½` of the current step (solid scenes; empty

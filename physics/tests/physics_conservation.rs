@@ -61,6 +61,7 @@ fn stepper<const D: usize, K: Kernel, S: PairScheme<D>>(k: K, s: S, periodic: bo
             cfl: 0.3,
             skin: 0.2,
             pipelined_dt: false,
+            skin_frame: Default::default(),
         },
         eos,
         domain,

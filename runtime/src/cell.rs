@@ -40,7 +40,7 @@ use csph_physics::diagnostics::Totals;
 use csph_physics::halo::Halo;
 use csph_physics::kernel::Kernel;
 use csph_physics::scheme::PairScheme;
-use csph_physics::stepper::Stepper;
+use csph_physics::stepper::{FRAMES_ALL, Stepper};
 use csph_physics::store::Particles;
 
 use crate::emulate::ActorClock;
@@ -177,6 +177,8 @@ where
         // cells keep unwrapped frames; periodic images arrive as halo particles
         stepper.domain.periodic = [false; D];
         stepper.self_images = false;
+        // every cell takes the skin test's reference velocity from the rebuild commands
+        stepper.frame_from_particles = false;
         stepper.invalidate();
         let clock = transport.virtual_clocks().map(|c| ActorClock::new(c, id));
         let pipelined = stepper.config.pipelined_dt;
@@ -401,6 +403,7 @@ where
                 } = self;
                 stepper.domain = domain;
                 stepper.self_images = self_images0;
+                stepper.frame_from_particles = true;
                 stepper.invalidate();
                 let pool = pool.ok_or_else(|| format!("cell {id}: moved without a pool"))?;
                 if let (Ok(mut r), Ok(mut s)) = (pool.receivers.lock(), pool.steppers.lock()) {
@@ -564,10 +567,15 @@ where
         // pipelined: the next step was decided from the early report
         let early = self.pipelined && cmd.step > 0;
         let (dt, rebuild) = if early {
-            (f64::INFINITY, false)
+            (f64::INFINITY, 0)
         } else {
             let (dt, _) = self.stepper.max_dt(&self.p);
-            (dt, !self.p.is_empty() && self.stepper.needs_rebuild_within(&self.p, dt))
+            let failing = if self.p.is_empty() {
+                0
+            } else {
+                self.stepper.rebuild_frames_within(&self.p, dt)
+            };
+            (dt, failing)
         };
         let totals = cmd.want_totals.then(|| Totals::of(&self.p, &self.stepper.walls));
         let probes: Vec<Option<ProbeSample>> = if cmd.probe {
@@ -600,6 +608,7 @@ where
             n: self.p.len(),
             radius,
             h_max: self.p.h.iter().cloned().fold(0.0, f64::max),
+            v_range: csph_physics::stepper::velocity_range(&self.p.v),
             flow,
             compute_s: self.compute_s,
             wait_s: self.wait_s,
@@ -680,6 +689,12 @@ where
         let dt = cmd.dt;
         // the step's messages; a redo's cannot be mistaken for the first attempt's
         let tag = if redo { cmd.step | REDO_TAG } else { cmd.step };
+        // the skin test's reference velocity from this rebuild on (the same in every cell)
+        if cmd.rebuild
+            && let Some(v) = cmd.frame_velocity
+        {
+            self.stepper.set_frame_velocity(v);
+        }
         let mut flow = Vector::<D>::zeros();
         if self.pipelined && !initial && !cmd.rebuild {
             let t = self.stamp();
@@ -836,14 +851,22 @@ where
         let has = !self.p.is_empty();
         let (dt, _) = self.stepper.max_dt(&self.p);
         // a rebuild step builds its list from the positions now: only the next step counts
-        let rebuild = has
-            && if cmd.rebuild {
-                self.stepper.needs_rebuild_within_fresh(&self.p, dt)
-            } else {
-                self.stepper.needs_rebuild_within(&self.p, dt)
-            };
+        // (masks of the skin-test frames that fail here; an empty cell fails none)
+        let rebuild = match (has, cmd.rebuild) {
+            (false, _) => 0,
+            (true, true) => self.stepper.rebuild_frames_within_fresh(&self.p, dt),
+            (true, false) => self.stepper.rebuild_frames_within(&self.p, dt),
+        };
         let injected = injected_fault().is_some_and(|f| f.stale && f.cell == self.id && f.step == cmd.step);
-        let stale = !cmd.rebuild && ((has && self.stepper.needs_rebuild(&self.p)) || injected);
+        let stale = if cmd.rebuild {
+            0
+        } else if injected {
+            FRAMES_ALL
+        } else if has {
+            self.stepper.stale_frames(&self.p)
+        } else {
+            0
+        };
         let report = EarlyReport {
             cell: self.id as u32,
             step: cmd.step,

@@ -20,6 +20,7 @@ use std::time::Instant;
 use csph_physics::Vector;
 use csph_physics::boundary::Domain;
 use csph_physics::diagnostics::Totals;
+use csph_physics::stepper::FRAMES_ALL;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BalanceMethod, DecompositionConfig, Mode, ReplaceWeight};
@@ -123,6 +124,10 @@ pub struct CoordinatorState<const D: usize> {
     /// next rebuild's band hint is `config.band_hint · reach · h_max`.
     #[serde(default)]
     pub h_max: f64,
+    /// Mid-range of the velocities in the cells' last end-of-step reports (`None`: none yet):
+    /// the next rebuild's reference velocity for the skin test.
+    #[serde(default)]
+    pub frame_velocity: Option<Vector<D>>,
     /// The command for the next step (stored in a checkpoint; the resumed run starts with it).
     pub next: Option<StepCommand<D>>,
     /// Per probe: the time of its next record.
@@ -163,6 +168,7 @@ impl<const D: usize> CoordinatorState<D> {
             redos: 0,
             band_rounds: 0,
             h_max: 0.0,
+            frame_velocity: None,
             next: None,
             probe_next: Vec::new(),
             probe_rows: Vec::new(),
@@ -348,6 +354,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 probe: !self.probes.is_empty(),
                 redo: None,
                 band_hint: None,
+                frame_velocity: None,
             },
         };
         // a resumed run's writer gets the records so far first
@@ -400,7 +407,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 if early.len() != self.n || early.iter().enumerate().any(|(c, e)| e.cell as usize != c) {
                     return Err(format!("step {step}: the early reports do not cover every cell once"));
                 }
-                let stale = !cmd.rebuild && early.iter().any(|e| e.stale);
+                let stale = !cmd.rebuild && early.iter().fold(0, |m, e| m | e.stale) == FRAMES_ALL;
                 // the generators of this step, for its redo (the decision may move them)
                 let gens_now = stale.then(|| self.state.generators.clone());
                 self.state.t += cmd.dt;
@@ -541,20 +548,22 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         Ok(())
     }
 
-    /// The next command from the cells' `(dt candidate, rebuild vote)` in cell order (the
+    /// The next command from the cells' `(dt candidate, failing skin-test frames)` in cell order (the
     /// limiter is the first cell with the smallest candidate), with its probe request.
     fn next_command(
         &mut self,
-        votes: impl Iterator<Item = (f64, bool)>,
+        votes: impl Iterator<Item = (f64, u8)>,
         reports: &[StepReport<D>],
     ) -> Result<StepCommand<D>, String> {
-        let (mut dt_cand, mut limiter, mut any_rebuild) = (f64::INFINITY, 0, false);
+        let (mut dt_cand, mut limiter, mut failing) = (f64::INFINITY, 0, 0u8);
         for (c, (dt, rebuild)) in votes.enumerate() {
             if dt < dt_cand {
                 (dt_cand, limiter) = (dt, c);
             }
-            any_rebuild |= rebuild;
+            failing |= rebuild;
         }
+        // the lists hold while one skin-test frame holds in every cell
+        let any_rebuild = failing == FRAMES_ALL;
         let mut cmd = self.decide(dt_cand, limiter, any_rebuild, reports)?;
         cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
         Ok(cmd)
@@ -714,6 +723,16 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             s.flow_acc[c] += r.flow;
         }
         s.h_max = reports.iter().map(|r| r.h_max).fold(0.0, f64::max);
+        // min and max are exact, so the reference velocity is the same for any decomposition
+        let (mut lo, mut hi) = (
+            Vector::<D>::repeat(f64::INFINITY),
+            Vector::<D>::repeat(f64::NEG_INFINITY),
+        );
+        for r in reports {
+            lo = lo.inf(&r.v_range.0);
+            hi = hi.sup(&r.v_range.1);
+        }
+        s.frame_velocity = Some(csph_physics::stepper::mid_range(&lo, &hi));
         self.absorb_timings(reports);
         let s = &mut self.state;
         if totals.is_some() {
@@ -768,6 +787,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             probe: false,
             redo: None,
             band_hint: None,
+            frame_velocity: None,
         };
         if t >= t_end * (1.0 - 1e-12) {
             cmd.stop = true;
@@ -922,6 +942,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             if self.config.band_hint > 0.0 && s.h_max > 0.0 {
                 cmd.band_hint = Some(self.config.band_hint * self.reach * s.h_max);
             }
+            cmd.frame_velocity = s.frame_velocity;
             cmd.placement = self
                 .pending_placement
                 .take()

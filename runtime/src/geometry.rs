@@ -246,7 +246,12 @@ impl<const D: usize> GeneratorGrid<D> {
             (lo, hi) = (Vector::zeros(), Vector::zeros());
         }
         let ext = hi - lo;
-        let spread: Vec<f64> = ext.iter().cloned().filter(|&e| e > 0.0).collect();
+        let mut spread: Vec<f64> = ext.iter().cloned().filter(|&e| e > 0.0).collect();
+        if spread.is_empty() {
+            // one generator (or all at one point): the bin from the box, not a fixed length,
+            // so that the first searches around a point see its nearest periodic images
+            spread = domain.length().iter().cloned().filter(|&e| e > 0.0).collect();
+        }
         let mut bin = if spread.is_empty() {
             1.0
         } else {
@@ -319,8 +324,13 @@ impl<const D: usize> GeneratorGrid<D> {
                 if k1 < k0 {
                     return;
                 }
-                // no query needs more than a few images per axis; guard huge radii
-                ranges[a] = (k0, k1.min(k0 + 64));
+                // no query needs more than a few images per axis; a huge radius keeps the
+                // 65 images around the point's own (not the first 65 from one end)
+                let kc = ((x[a] - 0.5 * (self.lo[a] + self.hi[a])) / l).round().clamp(-1e6, 1e6) as i64;
+                ranges[a] = (k0.max(kc - 32), k1.min(kc + 32));
+                if ranges[a].1 < ranges[a].0 {
+                    return;
+                }
             } else if x[a] + r < self.lo[a] || x[a] - r > self.hi[a] {
                 return;
             }
@@ -1043,6 +1053,43 @@ mod tests {
             min: Vector::<D>::zeros(),
             max: Vector::<D>::repeat(1.0),
             periodic: [periodic; D],
+        }
+    }
+
+    /// One cell on a long, thin box periodic across (the jet's 1.2 x 0.2 mm, periodic in y):
+    /// its generator's nearest other images are its own at ±L_y, and particles near the
+    /// periodic faces need links to them. (The grid of a single generator used a 1 m bin, so
+    /// the first search found only images ~1 m away, every particle was deeper than half
+    /// that, and the cell ran as if the axis were not periodic: 106 steps on the coarse jet
+    /// against the single-cell driver's 98.)
+    #[test]
+    fn a_single_cell_links_to_its_own_periodic_images() {
+        let d = Domain::<2> {
+            min: Vector::<2>::zeros(),
+            max: Vector::<2>::new(1.2e-3, 0.2e-3),
+            periodic: [false, true],
+        };
+        let g = Vector::<2>::new(0.18e-3, 0.1e-3);
+        let grid = GeneratorGrid::new(&[g], &d);
+        let other = grid
+            .nearest_where(&g, |im| im.offset != Vector::<2>::zeros())
+            .expect("an image");
+        assert!(
+            (other.d2.sqrt() - 0.2e-3).abs() < 1e-12,
+            "nearest other image at {:e}",
+            other.d2.sqrt()
+        );
+        assert_eq!(other.offset[0], 0.0);
+        let xs = [Vector::<2>::new(0.01e-3, 0.195e-3), Vector::<2>::new(0.3e-3, 0.004e-3)];
+        let (targets, needs) = link_needs(0, &xs, &grid, 3e-5);
+        assert!(targets.iter().all(|t| t.cell == 0 && t.offset == Vector::<2>::zeros()));
+        for k in [1.0, -1.0] {
+            assert!(
+                needs
+                    .iter()
+                    .any(|n| n.cell == 0 && n.peer == 0 && n.offset == Vector::<2>::new(0.0, k)),
+                "no need for the image at offset {k}: {needs:?}"
+            );
         }
     }
 

@@ -62,7 +62,7 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
 /// particle and halo columns travel as byte strings, [`csph_physics::columns`]).
-pub const PROTOCOL_VERSION: u32 = 5;
+pub const PROTOCOL_VERSION: u32 = 6;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]

@@ -298,6 +298,11 @@ pub struct StepCommand<const D: usize> {
     /// them at the exact band, or asks again with the exact band where the hint fell short.
     #[serde(default)]
     pub band_hint: Option<f64>,
+    /// Rebuild steps: the reference velocity of the skin test from this rebuild on
+    /// ([`csph_physics::stepper::SkinFrame`]), the same for every cell: the mid-range of all
+    /// cells' velocities in their last end-of-step reports (`None`: keep the current one).
+    #[serde(default)]
+    pub frame_velocity: Option<Vector<D>>,
 }
 
 /// What a cell reports right after the drift and state phase of a step when the time step is
@@ -312,10 +317,12 @@ pub struct EarlyReport {
     /// Largest stable next step of this cell from its predicted state (∞ when empty).
     pub dt: f64,
     /// The look-ahead skin test for the next step (from the predicted state and the
-    /// previous rates: a prediction, checked after the next drift).
-    pub rebuild: bool,
-    /// The pair list of this step is stale (test after the drift): the step must be redone.
-    pub stale: bool,
+    /// previous rates: a prediction, checked after the next drift): the mask of the skin-test
+    /// frames it fails in this cell ([`csph_physics::stepper::FRAMES_ALL`]: all of them).
+    pub rebuild: u8,
+    /// The skin-test frames in which this step's pair list is stale here (test after the
+    /// drift): where every frame fails in some cell, the step must be redone.
+    pub stale: u8,
 }
 
 /// What a cell reports at the end of every step.
@@ -327,8 +334,9 @@ pub struct StepReport<const D: usize> {
     pub step: u64,
     /// Largest stable next step of this cell (∞ when empty).
     pub dt: f64,
-    /// Whether this cell's pair lists may break within a step of size `dt`.
-    pub rebuild: bool,
+    /// The skin-test frames in which this cell's pair lists may break within a step of size
+    /// `dt` (a mask; the lists are rebuilt when every frame fails in some cell).
+    pub rebuild: u8,
     /// Totals, when asked for.
     pub totals: Option<Totals<D>>,
     /// Own particles.
@@ -340,6 +348,9 @@ pub struct StepReport<const D: usize> {
     /// hint for the next rebuild's halo band.
     #[serde(default)]
     pub h_max: f64,
+    /// Component-wise smallest and largest own velocity at the end of the step (+∞ and −∞
+    /// when empty): the coordinator's mid-range reference velocity for the skin test.
+    pub v_range: (Vector<D>, Vector<D>),
     /// Mass-weighted displacement of the cell's matter in this step, `Σ m v½ dt / Σ m`.
     pub flow: Vector<D>,
     /// Seconds computing in this step.

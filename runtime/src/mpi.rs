@@ -520,15 +520,7 @@ impl<const D: usize> MpiTransport<D> {
 
     fn post(&self, from: usize, to: usize, rank: usize, msg: Message<D>) -> Result<(), TransportError> {
         let kind = msg.kind();
-        let mut bytes = Vec::with_capacity(256);
-        bytes.extend_from_slice(&(from as u32).to_le_bytes());
-        bytes.extend_from_slice(&(to as u32).to_le_bytes());
-        bincode::serde::encode_into_std_write(&msg, &mut bytes, bincode::config::standard()).map_err(|e| {
-            TransportError::Encode {
-                kind,
-                why: e.to_string(),
-            }
-        })?;
+        let bytes = crate::transport::encode_for_network(from, to, &msg)?;
         self.out
             .send(Req::Send { rank, bytes })
             .map_err(|_| TransportError::NetworkDown { to, kind })

@@ -244,8 +244,12 @@ pub fn encoded_len<const D: usize>(msg: &Message<D>) -> Result<usize, TransportE
 
 /// A message between ranks as the MPI transport sends it: `from`, `to` as two little-endian
 /// `u32`, then the message in bincode 2 (standard configuration).
+///
+/// The buffer is sized first (a cheap pass: a column is one length), so the encoding writes
+/// into it without growing it (growing by doubling copied about as many bytes again as a
+/// halo message holds).
 pub fn encode_for_network<const D: usize>(from: usize, to: usize, msg: &Message<D>) -> Result<Vec<u8>, TransportError> {
-    let mut bytes = Vec::with_capacity(256);
+    let mut bytes = Vec::with_capacity(8 + encoded_len(msg)?);
     bytes.extend_from_slice(&(from as u32).to_le_bytes());
     bytes.extend_from_slice(&(to as u32).to_le_bytes());
     bincode::serde::encode_into_std_write(msg, &mut bytes, bincode::config::standard()).map_err(|e| {

@@ -258,6 +258,11 @@ pub struct Method {
     /// stay decomposition invariant.
     #[serde(default)]
     pub pipelined_dt: bool,
+    /// The frame the skin test measures displacements in: "moving" (relative to the
+    /// mid-range velocity at the last rebuild, so a body in flight rebuilds on its internal
+    /// motion only) or "lab"; default "moving".
+    #[serde(default)]
+    pub skin_frame: SkinFrame,
 }
 
 /// Keys of `[method]` used by csph only.
@@ -306,6 +311,7 @@ impl Default for Method {
             artificial_stress: 0.0,
             hourglass_stiffness: 0.0,
             pipelined_dt: false,
+            skin_frame: SkinFrame::Moving,
         }
     }
 }
@@ -413,7 +419,7 @@ pub struct Lattice {
 // syntax); `check_eos` below validates EosSpec's fields with line numbers.
 // ------------------------------------------------------------------------------------------
 
-pub use csph_physics::{eos::EosSpec, kernel::KernelKind, scheme::Limiter};
+pub use csph_physics::{eos::EosSpec, kernel::KernelKind, scheme::Limiter, stepper::SkinFrame};
 
 /// Shape checks of an EOS table: a preset, or every parameter; explicit values next to a
 /// preset adjust it. Preset names are checked when the EOS is built.
