@@ -258,9 +258,10 @@ pub struct Method {
     /// stay decomposition invariant.
     #[serde(default)]
     pub pipelined_dt: bool,
-    /// The frame the skin test measures displacements in: "moving" (relative to the
-    /// mid-range velocity at the last rebuild, so a body in flight rebuilds on its internal
-    /// motion only) or "lab"; default "moving".
+    /// The frame the skin test measures displacements in: "moving" (the list is kept while
+    /// the test holds in the lab frame or relative to the mid-range velocity at the last
+    /// rebuild, so a body in flight rebuilds on its internal motion only) or "lab"; default
+    /// "moving".
     #[serde(default)]
     pub skin_frame: SkinFrame,
 }
