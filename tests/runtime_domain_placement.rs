@@ -78,12 +78,13 @@ fn domain_generators(loaded: &csph::scene::LoadedScene) -> (Vec<Vector<2>>, Vec<
     (gens0, empty0)
 }
 
-/// A run on `CELLS` cells and 2 threads, checked against the single-cell
+/// A run on `cells` cells and 2 threads, checked against the single-cell
 /// driver's final state to the tolerance of tests/runtime_invariance.rs (differences there
 /// are ~1e-14).
 fn run_checked(
     loaded: &csph::scene::LoadedScene,
     single: &csph::run::RunOutcome,
+    cells: usize,
     decomposition: DecompositionConfig,
     what: &str,
 ) -> csph::parallel::ParallelOutcome {
@@ -93,7 +94,7 @@ fn run_checked(
             ..Default::default()
         },
         decomposition: DecompositionConfig {
-            cells: CELLS,
+            cells,
             threads: 2,
             ..decomposition
         },
@@ -126,7 +127,7 @@ fn domain_placed_cells_start_empty_change_nothing_and_are_pulled_into_the_matter
             placement: Placement::Domain,
             ..Default::default()
         };
-        let par = run_checked(&loaded, &single, config, &format!("{mode:?}"));
+        let par = run_checked(&loaded, &single, CELLS, config, &format!("{mode:?}"));
         let owners = |c: usize| par.cell_of.iter().filter(|&&o| o as usize == c).count();
         match mode {
             Mode::Static => {
@@ -187,7 +188,7 @@ fn deferred_generator_moves_rebuild_less_and_change_nothing() {
             placement: Placement::Domain,
             ..Default::default()
         };
-        let par = run_checked(&loaded, &single, config, &format!("defer {defer}"));
+        let par = run_checked(&loaded, &single, CELLS, config, &format!("defer {defer}"));
         let n = par.step_stats.iter().filter(|s| s.rebuild).count();
         let windows = par.load_rows.len();
         for &c in &empty0 {
@@ -227,7 +228,7 @@ fn count_placed_cells_all_hold_matter_and_change_nothing() {
             placement: Placement::Counts,
             ..Default::default()
         };
-        let par = run_checked(&loaded, &single, config, &format!("counts, {mode:?}"));
+        let par = run_checked(&loaded, &single, CELLS, config, &format!("counts, {mode:?}"));
         for c in 0..CELLS {
             let n = par.cell_of.iter().filter(|&&o| o as usize == c).count();
             assert!(n > 0, "counts, {mode:?}: cell {c} ends empty");
@@ -258,7 +259,7 @@ fn a_balance_trigger_closes_windows_early_while_the_load_is_out_of_balance() {
         placement: Placement::Domain,
         ..Default::default()
     };
-    let par = run_checked(&loaded, &single, config, "balance trigger");
+    let par = run_checked(&loaded, &single, CELLS, config, "balance trigger");
     let steps: Vec<u64> = par.load_rows.iter().map(|r| r.step).collect();
     assert!(steps.len() >= 2, "windows at steps {steps:?}");
     let mut last = 0;
@@ -282,27 +283,11 @@ fn one_cell_on_the_periodic_jet_gives_the_single_cell_state() {
     let loaded = scene_with(&["t_end=4e-8", "method.pipelined_dt=true"]);
     let single = single_cell(&loaded);
     for cells in [1, 4, 16] {
-        let opts = ParallelOptions {
-            run: RunOptions {
-                no_output: true,
-                ..Default::default()
-            },
-            decomposition: DecompositionConfig {
-                cells,
-                threads: 1,
-                mode: Mode::Static,
-                placement: Placement::Counts,
-                ..Default::default()
-            },
-            halo_delay: None,
-            emulate: None,
+        let config = DecompositionConfig {
+            mode: Mode::Static,
+            placement: Placement::Counts,
+            ..Default::default()
         };
-        let par = run_parallel_loaded(&loaded, &opts).expect("parallel run").outcome;
-        assert_eq!(
-            par.summary.steps, single.summary.steps,
-            "{cells} cells: other step count"
-        );
-        let diff = max_diff(&single.snapshot, &par.snapshot);
-        assert!(diff <= 1e-10, "{cells} cells: max relative difference {diff:e}");
+        run_checked(&loaded, &single, cells, config, &format!("{cells} cells"));
     }
 }

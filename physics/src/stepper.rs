@@ -105,15 +105,11 @@ pub fn mid_range<const D: usize>(lo: &Vector<D>, hi: &Vector<D>) -> Vector<D> {
 
 /// Component-wise (min, max) of velocities; (+∞, −∞) for none.
 pub fn velocity_range<const D: usize>(v: &[Vector<D>]) -> (Vector<D>, Vector<D>) {
-    let mut lo = Vector::<D>::repeat(f64::INFINITY);
-    let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
-    for vi in v {
-        for a in 0..D {
-            lo[a] = lo[a].min(vi[a]);
-            hi[a] = hi[a].max(vi[a]);
-        }
-    }
-    (lo, hi)
+    let none = (
+        Vector::<D>::repeat(f64::INFINITY),
+        Vector::<D>::repeat(f64::NEG_INFINITY),
+    );
+    v.iter().fold(none, |(lo, hi), vi| (lo.inf(vi), hi.sup(vi)))
 }
 
 /// Counters of the work done (for benchmarks and reports).
@@ -758,20 +754,16 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         self.e_half = e;
     }
 
-    /// The skin test one step ahead: true when a step of any size up to `dt` (from the current
+    /// The skin test one step ahead: whether a step of any size up to `dt` (from the current
     /// state and rates, as [`Self::kick_drift`] would take it) could invalidate the pair list.
     /// It bounds the displacement by `d_i + dt |v_i − v_f| + dt²/2 |a_i|` (`v_f` the
     /// reference velocity of a [`SkinFrame`], zero in the lab frame) and the smoothing length
     /// by the larger of its current value and the one predicted from `ρ_i + dt dρ_i/dt`, then
     /// applies the criterion of [`Self::needs_rebuild`]. A runtime that decides rebuilds
     /// collectively at the end of a step (for the next one) uses this instead of the test
-    /// after the drift.
-    pub fn needs_rebuild_within(&self, p: &Particles<D>, dt: f64) -> bool {
-        self.rebuild_frames_within(p, dt) == FRAMES_ALL
-    }
-
-    /// The frames in which [`Self::needs_rebuild_within`]'s test fails for some own particle:
-    /// a runtime ors its cells' masks and rebuilds when every frame fails somewhere.
+    /// after the drift. Returns the frames in which the test fails for some own particle: the
+    /// runtime ors its cells' masks and rebuilds when every frame fails somewhere
+    /// ([`FRAMES_ALL`]).
     pub fn rebuild_frames_within(&self, p: &Particles<D>, dt: f64) -> u8 {
         if self.need_rebuild || self.x_build.len() != p.len() {
             return FRAMES_ALL;

@@ -724,14 +724,13 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         }
         s.h_max = reports.iter().map(|r| r.h_max).fold(0.0, f64::max);
         // min and max are exact, so the reference velocity is the same for any decomposition
-        let (mut lo, mut hi) = (
+        let none = (
             Vector::<D>::repeat(f64::INFINITY),
             Vector::<D>::repeat(f64::NEG_INFINITY),
         );
-        for r in reports {
-            lo = lo.inf(&r.v_range.0);
-            hi = hi.sup(&r.v_range.1);
-        }
+        let (lo, hi) = reports
+            .iter()
+            .fold(none, |(lo, hi), r| (lo.inf(&r.v_range.0), hi.sup(&r.v_range.1)));
         s.frame_velocity = Some(csph_physics::stepper::mid_range(&lo, &hi));
         self.absorb_timings(reports);
         let s = &mut self.state;
