@@ -85,6 +85,12 @@ struct DecompositionArgs {
     /// two where the band has not grown past it [1.1].
     #[arg(long, value_name = "MARGIN")]
     band_hint: Option<f64>,
+    /// Late rebuilds with the pipelined time step: `off`, `moves` (the balancing windows'
+    /// generator moves are rebuilt at the end of a step, their links round running during
+    /// its force pass) or `all` (the skin test's too, where it is predicted to fail at the
+    /// next step's drift) [off].
+    #[arg(long, value_name = "WHICH")]
+    late_rebuild: Option<String>,
     /// Re-placing cells on ranks at balancing steps (MPI or emulated ranks): `off`, `on`, or
     /// a fraction F in [0, 1): move cells when the heaviest rank's compute would fall by at
     /// least F [0.05].
@@ -185,6 +191,11 @@ impl DecompositionArgs {
             },
             tree_fanout: self.tree_fanout.or(spec.tree_fanout).unwrap_or(defaults.tree_fanout),
             band_hint: self.band_hint.or(spec.band_hint).unwrap_or(defaults.band_hint),
+            late_rebuild: match (&self.late_rebuild, spec.late_rebuild) {
+                (Some(w), _) => w.parse().map_err(|e| anyhow::anyhow!("--late-rebuild {e}"))?,
+                (None, Some(w)) => w,
+                (None, None) => defaults.late_rebuild,
+            },
         }))
     }
 }

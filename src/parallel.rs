@@ -421,6 +421,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     summary.extra.insert("rebuilds".into(), res.rebuilds.into());
     summary.extra.insert("redos".into(), res.redos.into());
     summary.extra.insert("band_rounds".into(), res.band_rounds.into());
+    summary.extra.insert("late_rebuilds".into(), res.late_rebuilds.into());
     summary.extra.insert(
         "compute_utilisation".into(),
         (compute / (res.wall_s * decomposition.threads as f64).max(1e-12)).into(),
@@ -460,11 +461,11 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
             csph_runtime::output::load_csv(&res.load_rows).as_bytes(),
         )?;
         let mut steps_csv = String::from(
-            "step,wall_s,compute_sum_s,compute_max_s,wait_sum_s,exchange_sum_s,rebuild,command_latency_max_s\n",
+            "step,wall_s,compute_sum_s,compute_max_s,wait_sum_s,exchange_sum_s,rebuild,command_latency_max_s,late\n",
         );
         for s in &res.step_stats {
             steps_csv.push_str(&format!(
-                "{},{:e},{:e},{:e},{:e},{:e},{},{:e}\n",
+                "{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}\n",
                 s.step,
                 s.wall_s,
                 s.compute_sum_s,
@@ -472,7 +473,8 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
                 s.wait_sum_s,
                 s.exchange_sum_s,
                 s.rebuild as u8,
-                s.command_latency_max_s
+                s.command_latency_max_s,
+                s.late as u8
             ));
         }
         output::write_atomic(dir.path("steps.csv"), steps_csv.as_bytes())?;

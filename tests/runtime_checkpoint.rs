@@ -4,7 +4,7 @@
 use csph::parallel::{ParallelOptions, resume, run_parallel_loaded};
 use csph::run::RunOptions;
 use csph::scene::{LoadedScene, load_scene};
-use csph_runtime::{DecompositionConfig, Mode, Placement};
+use csph_runtime::{DecompositionConfig, LateRebuild, Mode, Placement};
 use std::path::{Path, PathBuf};
 
 fn sedov() -> LoadedScene {
@@ -43,17 +43,33 @@ fn opts(out: Option<PathBuf>, cfg: DecompositionConfig) -> ParallelOptions {
 
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
-    resumes_exactly(&sedov(), "resume");
+    resumes_exactly(&sedov(), "resume", LateRebuild::Off);
 }
 
 /// The pipelined time step decides the checkpoint's command before the step's end reports
 /// are in; the checkpoint still holds the whole state.
 #[test]
 fn resumed_pipelined_run_equals_uninterrupted_run() {
-    resumes_exactly(&sedov_with(&["method.pipelined_dt=true"]), "resume-pipelined");
+    resumes_exactly(
+        &sedov_with(&["method.pipelined_dt=true"]),
+        "resume-pipelined",
+        LateRebuild::Off,
+    );
 }
 
-fn resumes_exactly(loaded: &LoadedScene, name: &str) {
+/// With late rebuilds the generator moves are rebuilt at the end of a step, so the step
+/// before a checkpoint can end with one; a checkpoint step still rebuilds after its drift,
+/// as the resumed run's first step does.
+#[test]
+fn resumed_run_with_late_rebuilds_equals_uninterrupted_run() {
+    resumes_exactly(
+        &sedov_with(&["method.pipelined_dt=true"]),
+        "resume-late",
+        LateRebuild::Moves,
+    );
+}
+
+fn resumes_exactly(loaded: &LoadedScene, name: &str, late_rebuild: LateRebuild) {
     // flow mode: generators move (deterministically) and particles migrate
     let cfg = DecompositionConfig {
         cells: 4,
@@ -61,10 +77,22 @@ fn resumes_exactly(loaded: &LoadedScene, name: &str) {
         mode: Mode::Flow,
         balance_every: 3,
         checkpoint_every: 7,
+        late_rebuild,
         ..Default::default()
     };
     let whole = run_parallel_loaded(loaded, &opts(None, cfg.clone())).expect("uninterrupted run");
     let steps = whole.outcome.summary.steps;
+    let late = whole
+        .outcome
+        .summary
+        .extra
+        .get("late_rebuilds")
+        .and_then(|v| v.as_u64());
+    assert_eq!(
+        late.is_some_and(|n| n > 0),
+        late_rebuild != LateRebuild::Off,
+        "late rebuilds taken: {late:?}"
+    );
     assert!(
         steps > 14,
         "only {steps} steps: the last checkpoint must leave steps to resume"

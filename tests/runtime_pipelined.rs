@@ -154,3 +154,74 @@ fn pipelined_balancing_leaves_the_single_cell_state() {
     assert!(d <= 1e-10, "16 balanced cells vs the single-cell driver: {d:e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The `late` column of steps.csv: whether each step (from step 0) rebuilt at its end.
+fn late_steps(out: &Path) -> Vec<bool> {
+    let (head, rows) = read_csv(&out.join("steps.csv"));
+    let c = head.iter().position(|h| h == "late").expect("a late column");
+    rows.iter().map(|r| r[c] == 1.0).collect()
+}
+
+/// Late rebuilds (`--late-rebuild`): a rebuild taken at the end of a step, its links drawn
+/// from the geometry the cells sent after the drift and the migration made from the
+/// end-of-step state, changes only the summation order, so the state is the single-cell
+/// driver's: with the balancing windows' moves rebuilt late; with the skin test's too, on a
+/// combining tree of fan-out 2 (a cell with children reports its subtree at the step's end)
+/// and two threads; and with a late step redone (injected stale list), which undoes its
+/// migration with the rest of the step. Each run must take late rebuilds, and the injected
+/// step must be one of them.
+#[test]
+fn late_rebuilds_leave_the_single_cell_state() {
+    let dir = scratch("late");
+    let single = dir.join("single");
+    run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
+    let bal = [
+        "--cells",
+        "16",
+        "--decomposition",
+        "balance",
+        "--sigma",
+        "0.5",
+        "--balance-every",
+        "3",
+    ];
+    let (moves, all, redone) = (dir.join("moves"), dir.join("all"), dir.join("redone"));
+    let with = |more: &[&'static str]| -> Vec<&'static str> { bal.iter().chain(more).copied().collect() };
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &moves,
+        &with(&["--late-rebuild", "moves"]),
+        None,
+    );
+    let late = late_steps(&moves);
+    assert!(late[7], "step 7 of the moves run did not rebuild late: {late:?}");
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &all,
+        &with(&["--late-rebuild", "all", "--tree-fanout", "2", "--threads", "2"]),
+        None,
+    );
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &redone,
+        &with(&["--late-rebuild", "moves"]),
+        Some("stale:2:7"),
+    );
+    assert_eq!(summary_u64(&moves, "redos"), 0);
+    assert_eq!(summary_u64(&redone, "redos"), 1);
+    assert!(!late_steps(&redone)[7], "the redone step 7 still counts as late");
+    for (what, out) in [
+        ("moves", &moves),
+        ("all, fan-out 2", &all),
+        ("moves, step 7 redone", &redone),
+    ] {
+        assert!(summary_u64(out, "late_rebuilds") > 0, "{what}: no late rebuild");
+        assert_eq!(summary_u64(out, "steps"), summary_u64(&single, "steps"), "{what}");
+        let d = max_diff(&single.join("final.csv"), &out.join("final.csv"));
+        assert!(d <= 1e-10, "{what} vs the single-cell driver: {d:e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -799,9 +799,29 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         }
     }
 
+    /// [`Self::rebuild_frames_within`] one step later: the frames in which that test, taken
+    /// after a further step of `dt` (each particle moved on with its current velocity and
+    /// acceleration), would fail; `fresh`: for a list built from the current state. A
+    /// pipelined runtime rebuilds at the end of the next step where this fails everywhere
+    /// and the one-step test holds (late rebuild): it predicts the one-step test the runtime
+    /// would otherwise take at the next step's drift, so it neither adds rebuilds nor takes
+    /// them a step early more often than the prediction errs; a miss is caught as before.
+    pub fn rebuild_frames_two_ahead(&self, p: &Particles<D>, dt: f64, fresh: bool) -> u8 {
+        if !fresh && (self.need_rebuild || self.x_build.len() != p.len()) {
+            return FRAMES_ALL;
+        }
+        self.frames_failing(p, dt, fresh, true)
+    }
+
     /// The frames in which some own particle fails the skin test after a further step of up
     /// to `dt` (0: now), from the build (`fresh`: from a build at the current state).
     fn failing_frames(&self, p: &Particles<D>, dt: f64, fresh: bool) -> u8 {
+        self.frames_failing(p, dt, fresh, false)
+    }
+
+    /// [`Self::failing_frames`]; `two_ahead`: the same test after a first step of `dt` along
+    /// each particle's current velocity and acceleration.
+    fn frames_failing(&self, p: &Particles<D>, dt: f64, fresh: bool, two_ahead: bool) -> u8 {
         let half_support = 0.5 * K::SUPPORT;
         let half_skin = 0.5 * self.config.skin;
         let eta = self.config.eta;
@@ -826,38 +846,56 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 (self.x_build[i], self.h_build[i])
             };
             let grown = if dt > 0.0 {
-                let rho_pred = p.rho[i] + dt * p.drhodt[i];
-                let h_pred = if rho_pred > 0.0 {
-                    let vol = p.m[i] / rho_pred;
-                    eta * match D {
-                        1 => vol,
-                        2 => vol.sqrt(),
-                        _ => vol.cbrt(),
-                    }
-                } else {
-                    f64::INFINITY
-                };
-                (p.h[i].max(h_pred) - h0).max(0.0)
+                let ahead = if two_ahead { 2.0 * dt } else { dt };
+                (p.h[i].max(predicted_h::<D>(p, i, ahead, eta)) - h0).max(0.0)
             } else {
                 (p.h[i] - h0).max(0.0)
             };
-            let ahead = 0.5 * dt * dt * p.dvdt[i].norm();
+            let a = p.dvdt[i];
+            let ahead = 0.5 * dt * dt * a.norm();
             let budget = half_skin * h0 - half_support * grown;
-            let dx = p.x[i] - x0;
+            // two ahead: the displacement and velocity after the first step, the frame moved on
+            let (first, v) = if two_ahead {
+                (dt * p.v[i] + 0.5 * dt * dt * a, p.v[i] + dt * a)
+            } else {
+                (Vector::<D>::zeros(), p.v[i])
+            };
+            let dx = p.x[i] - x0 + first;
+            let u = if two_ahead { u + dt * vf } else { u };
             if failed & FRAME_LAB == 0 {
-                let need = dx.norm() + dt * p.v[i].norm() + ahead;
+                let need = dx.norm() + dt * v.norm() + ahead;
                 if need.is_nan() || need > budget {
                     failed |= FRAME_LAB;
                 }
             }
             if failed & FRAME_MOVING == 0 {
-                let need = (dx - u).norm() + dt * (p.v[i] - vf).norm() + ahead;
+                let need = (dx - u).norm() + dt * (v - vf).norm() + ahead;
                 if need.is_nan() || need > budget {
                     failed |= FRAME_MOVING;
                 }
             }
         }
         failed
+    }
+
+    /// The largest smoothing length of `p` now or after a further step of up to `dt`, each
+    /// particle's predicted from `ρ_i + dt dρ_i/dt` (the rates of the last force pass), as
+    /// the skin test bounds it (each at most doubled). A late rebuild reports it at the drift
+    /// for a list it builds at the step's end.
+    pub fn h_max_within(&self, p: &Particles<D>, dt: f64) -> f64 {
+        let eta = self.config.eta;
+        let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        (0..p.len())
+            .map(|i| {
+                // capped at twice the current value: a bound that grows without limit
+                // would link every cell (the cell's check at the step's end keeps it exact)
+                if dt > 0.0 {
+                    p.h[i].max(predicted_h::<D>(p, i, dt, eta).min(2.0 * p.h[i]))
+                } else {
+                    p.h[i]
+                }
+            })
+            .fold(0.0, f64::max)
     }
 
     /// The half-step deviatoric stresses `S½` of the current step (solid scenes; empty
@@ -874,5 +912,21 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// The own–own pair list (for tests and diagnostics).
     pub fn pairs(&self) -> &[[u32; 2]] {
         &self.pairs
+    }
+}
+
+/// Particle `i`'s smoothing length `η (m/ρ)^{1/D}` from its density predicted `dt` ahead
+/// (∞ when that density is not positive).
+fn predicted_h<const D: usize>(p: &Particles<D>, i: usize, dt: f64, eta: f64) -> f64 {
+    let rho_pred = p.rho[i] + dt * p.drhodt[i];
+    if rho_pred > 0.0 {
+        let vol = p.m[i] / rho_pred;
+        eta * match D {
+            1 => vol,
+            2 => vol.sqrt(),
+            _ => vol.cbrt(),
+        }
+    } else {
+        f64::INFINITY
     }
 }

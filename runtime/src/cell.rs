@@ -26,6 +26,13 @@
 //! that copy and takes the step again as a rebuild step (its messages tagged apart from the
 //! first attempt's), then goes on with the command.
 //!
+//! **Late rebuild** (`decomposition.late_rebuild`, pipelined only): a step commanded late
+//! runs on its current list; right after its drift the cell sends its geometry and link
+//! needs (the positions are final then), and after the kick it takes its links, migrates
+//! whole particles, rebuilds its list and chooses its halos; the next step sends full halos
+//! after its drift. A redo of either step restores the state kept before it and rebuilds
+//! early.
+//!
 //! On an emulated network ([`crate::emulate`]) every phase is booked in virtual seconds: a
 //! compute or exchange phase costs the CPU time it used on its thread, a wait lasts until the
 //! virtual arrival of the awaited messages.
@@ -44,7 +51,7 @@ use csph_physics::stepper::{FRAMES_ALL, Stepper};
 use csph_physics::store::Particles;
 
 use crate::emulate::ActorClock;
-use crate::geometry::{GeneratorGrid, Link, link_needs};
+use crate::geometry::{GeneratorGrid, Link, LinkNeed, Target, link_needs};
 use crate::message::{
     Adoption, EarlyReport, Frame, FramePurpose, GeometryReport, HaloGradients, HaloState, Message, ParticleBatch,
     StepCommand, StepReport, Topology, TraceEvent,
@@ -141,6 +148,22 @@ pub(crate) struct Cell<const D: usize, K: Kernel, S: PairScheme<D>, T: Transport
     saved: Option<Saved<D>>,
     /// The last step's command (what a redo takes again).
     last_cmd: Option<StepCommand<D>>,
+    /// The last step ended with a late rebuild: this step sends full halos after its drift.
+    full_due: bool,
+    /// The last late rebuild's smoothing lengths ended above the bound its links were drawn
+    /// for: this step's list counts as stale.
+    h_short: bool,
+}
+
+/// A rebuild's geometry between its report and its links.
+struct Drawn<const D: usize> {
+    grid: GeneratorGrid<D>,
+    /// The band hint the link needs were drawn for.
+    hint: Option<f64>,
+    /// For the hint: each particle's new cell, and the links this cell needs.
+    drawn: Option<(Vec<Target<D>>, Vec<LinkNeed<D>>)>,
+    /// The smoothing length this cell reports.
+    h_max: f64,
 }
 
 /// A cell's state before a plain step of a pipelined run.
@@ -152,6 +175,13 @@ struct Saved<const D: usize> {
 
 /// Marks the messages of a redone step, so that none can be taken for the first attempt's.
 const REDO_TAG: u64 = 1 << 62;
+
+/// Margin of a late rebuild's smoothing-length bound over its prediction a step ahead. The
+/// prediction uses the last force pass's rates, the step ends with new ones: at a wall the
+/// jet's largest h ended up to 0.3 % above it. A cell that ends above the bound declares its
+/// next step stale (a redo), so the margin buys fewer redos, not correctness; it widens the
+/// halo bands by the same fraction of the margin's h.
+const LATE_H_MARGIN: f64 = 1.02;
 
 impl<const D: usize, K, S, T> Cell<D, K, S, T>
 where
@@ -186,6 +216,8 @@ where
             pipelined,
             saved: None,
             last_cmd: None,
+            full_due: false,
+            h_short: false,
             id,
             coordinator: n_cells,
             writer: n_cells + 1,
@@ -543,8 +575,12 @@ where
         self.stepper.failures = saved.failures;
         self.stepper.invalidate();
         self.time -= cmd.dt;
+        // whatever the step did at its end (a late rebuild) is undone with it
+        self.full_due = false;
+        self.h_short = false;
         self.book("restore for redo", Cat::Compute, t);
         cmd.rebuild = true;
+        cmd.late = false;
         cmd.generators = Some(gens);
         cmd.snapshot = None;
         cmd.checkpoint = false;
@@ -689,8 +725,10 @@ where
         let dt = cmd.dt;
         // the step's messages; a redo's cannot be mistaken for the first attempt's
         let tag = if redo { cmd.step | REDO_TAG } else { cmd.step };
+        // a late rebuild at this step's end (never in a redo, which rebuilds early)
+        let late = cmd.late && self.pipelined && !initial && !redo;
         // the skin test's reference velocity from this rebuild on (the same in every cell)
-        if cmd.rebuild
+        if (cmd.rebuild || late)
             && let Some(v) = cmd.frame_velocity
         {
             self.stepper.set_frame_velocity(v);
@@ -726,14 +764,15 @@ where
             self.early_report(cmd)?;
         }
 
+        // full halos: a rebuild's now, or those a late rebuild chose at the last step's end
+        let full = cmd.rebuild || self.full_due;
         if cmd.rebuild {
-            let gens = cmd
-                .generators
-                .as_deref()
-                .filter(|g| g.len() > self.id)
-                .ok_or_else(|| format!("step {}, cell {}: a rebuild without generators", cmd.step, self.id))?;
-            self.generator = gens[self.id];
+            self.full_due = false;
+            let gens = self.take_generators(cmd)?;
             self.rebuild_phase(tag, gens, cmd.band_hint).await?;
+        } else if self.full_due {
+            self.full_due = false;
+            self.send_full_halos(tag)?;
         } else {
             let t = self.stamp();
             for l in 0..self.links.len() {
@@ -767,6 +806,21 @@ where
             }
             self.book("send halo state", Cat::Exchange, t);
         }
+        // a late rebuild's geometry leaves now (the positions are the step's final ones), so
+        // its links round runs during the force pass; the smoothing lengths are bounded by
+        // their prediction a step ahead (checked at the end). A cell with children in the
+        // combining tree reports its subtree at the step's end.
+        let mut late_drawn = None;
+        if late {
+            let gens = self.take_generators(cmd)?;
+            let h_bound = LATE_H_MARGIN * self.stepper.h_max_within(&self.p, dt);
+            let mut d = self.draw_geometry(gens, cmd.band_hint, h_bound);
+            let leaf = self.tree.children(self.id).is_empty();
+            if leaf {
+                self.report_geometry(&mut d).await?;
+            }
+            late_drawn = Some((d, leaf));
+        }
         let has = !self.p.is_empty();
         if self.stepper.needs_prepass() {
             let t = self.stamp();
@@ -774,7 +828,7 @@ where
                 self.stepper.gradients_local(&mut self.p);
             }
             self.book("gradients, own pairs", Cat::Compute, t);
-            self.receive_halos(tag, cmd.rebuild).await?;
+            self.receive_halos(tag, full).await?;
             let t = self.stamp();
             if has {
                 for l in 0..self.links.len() {
@@ -823,7 +877,7 @@ where
                 self.stepper.forces_local(&mut self.p);
             }
             self.book("forces, own pairs", Cat::Compute, t);
-            self.receive_halos(tag, cmd.rebuild).await?;
+            self.receive_halos(tag, full).await?;
         }
         let t = self.stamp();
         if has {
@@ -840,7 +894,25 @@ where
             self.stepper.stats.steps += 1;
         }
         self.book("forces, halo pairs; kick", Cat::Compute, t);
+        if let Some((mut d, reported)) = late_drawn {
+            if !reported {
+                self.report_geometry(&mut d).await?;
+            }
+            self.receive_links(tag, d, true).await?;
+            self.full_due = true;
+        }
         Ok(flow)
+    }
+
+    /// The generators of a (late) rebuild command; this cell's becomes its generator.
+    fn take_generators<'c>(&mut self, cmd: &'c StepCommand<D>) -> Result<&'c [Vector<D>], String> {
+        let gens = cmd
+            .generators
+            .as_deref()
+            .filter(|g| g.len() > self.id)
+            .ok_or_else(|| format!("step {}, cell {}: a rebuild without generators", cmd.step, self.id))?;
+        self.generator = gens[self.id];
+        Ok(gens)
     }
 
     /// Pipelined time step: right after the drift and state phase, the next step's candidate
@@ -850,17 +922,26 @@ where
         let t = self.stamp();
         let has = !self.p.is_empty();
         let (dt, _) = self.stepper.max_dt(&self.p);
-        // a rebuild step builds its list from the positions now: only the next step counts
-        // (masks of the skin-test frames that fail here; an empty cell fails none)
-        let rebuild = match (has, cmd.rebuild) {
-            (false, _) => 0,
-            (true, true) => self.stepper.rebuild_frames_within_fresh(&self.p, dt),
-            (true, false) => self.stepper.rebuild_frames_within(&self.p, dt),
+        // a list built now (a rebuild step's) or at this step's end (a late rebuild's, from
+        // the same positions): only the steps after this one count (masks of the skin-test
+        // frames that fail here, one and two steps ahead; an empty cell fails none)
+        let fresh = cmd.rebuild || cmd.late;
+        let (rebuild, rebuild2) = match (has, fresh) {
+            (false, _) => (0, 0),
+            (true, true) => (
+                self.stepper.rebuild_frames_within_fresh(&self.p, dt),
+                self.stepper.rebuild_frames_two_ahead(&self.p, dt, true),
+            ),
+            (true, false) => (
+                self.stepper.rebuild_frames_within(&self.p, dt),
+                self.stepper.rebuild_frames_two_ahead(&self.p, dt, false),
+            ),
         };
         let injected = injected_fault().is_some_and(|f| f.stale && f.cell == self.id && f.step == cmd.step);
+        let h_short = std::mem::take(&mut self.h_short);
         let stale = if cmd.rebuild {
             0
-        } else if injected {
+        } else if injected || h_short {
             FRAMES_ALL
         } else if has {
             self.stepper.stale_frames(&self.p)
@@ -872,6 +953,7 @@ where
             step: cmd.step,
             dt,
             rebuild,
+            rebuild2,
             stale,
         };
         self.book("dt, skin tests (pipelined)", Cat::Compute, t);
@@ -1023,22 +1105,41 @@ where
         Ok(())
     }
 
-    /// Geometry report, halo band, the links this cell's particles need, new links,
-    /// migration, pair-list rebuild, halo choice and full halos; `step` tags the messages.
+    /// An early rebuild (after the drift of step `step`, which tags its messages): the
+    /// geometry report, the links, the migration, the pair list, the halo choice and the
+    /// full halos, one after another.
     async fn rebuild_phase(&mut self, step: u64, gens: &[Vector<D>], hint: Option<f64>) -> Result<(), String> {
+        let h_max = self.p.h.iter().cloned().fold(0.0, f64::max);
+        let mut drawn = self.draw_geometry(gens, hint, h_max);
+        self.report_geometry(&mut drawn).await?;
+        self.receive_links(step, drawn, false).await?;
+        self.send_full_halos(step)
+    }
+
+    /// The geometry of a rebuild on `gens`: the generator grid and, for the band `hint`,
+    /// where each particle goes and the links that takes (before the particles move), so
+    /// that most rebuilds need no band round. `h_max` is the smoothing length this cell
+    /// reports.
+    fn draw_geometry(&mut self, gens: &[Vector<D>], hint: Option<f64>, h_max: f64) -> Drawn<D> {
         let t = self.stamp();
-        let g = self.generator;
-        let mut h_max = vec![(self.id as u32, self.p.h.iter().cloned().fold(0.0, f64::max))];
         let grid = GeneratorGrid::new(gens, &self.domain);
         self.book("geometry", Cat::Compute, t);
-        // where each particle goes, and the links that takes (before the particles move),
-        // drawn for the band hint: most rebuilds then need no band round
         let t = self.stamp();
         let drawn = hint.map(|b| link_needs(self.id, &self.p.x, &grid, b));
         self.book("link needs", Cat::Compute, t);
-        let kids = self.tree.children(self.id);
-        let parent = self.tree.parent(self.id);
-        let mut hinted = hint;
+        Drawn {
+            grid,
+            hint,
+            drawn,
+            h_max,
+        }
+    }
+
+    /// Sends the geometry report of this cell's subtree (its own and its children's, which it
+    /// awaits) to its parent in the tree.
+    async fn report_geometry(&mut self, d: &mut Drawn<D>) -> Result<(), String> {
+        let mut h_max = vec![(self.id as u32, d.h_max)];
+        let mut hinted = d.hint;
         let mut needs = Vec::new();
         for msg in self
             .gather_children("await subtree h_max", None, |m| matches!(m, Message::Geometry(_)))
@@ -1046,18 +1147,19 @@ where
         {
             if let Message::Geometry(r) = msg {
                 h_max.extend(r.h_max);
-                if r.hint != hint {
+                if r.hint != d.hint {
                     hinted = None;
                 }
                 needs.extend(r.needs);
             }
         }
-        let (mut targets, mine) = drawn.unwrap_or_default();
+        let mine = d.drawn.as_mut().map(|(_, n)| std::mem::take(n)).unwrap_or_default();
         if hinted.is_some() {
             needs.extend(mine);
         } else {
             needs.clear();
         }
+        let parent = self.tree.parent(self.id);
         self.send(
             parent,
             Message::Geometry(GeometryReport {
@@ -1065,7 +1167,20 @@ where
                 hint: hinted,
                 needs,
             }),
-        )?;
+        )
+    }
+
+    /// The rest of a rebuild after the geometry report: the halo band (a second round where
+    /// the hint fell short), the new links, the migration of every particle to the cell of
+    /// its nearest generator image, the pair list and the halo members per link. `late`: at
+    /// the end of a step (the particles carry no half-step values; the smoothing lengths the
+    /// links were drawn for are checked against the ones the step ended with).
+    async fn receive_links(&mut self, step: u64, d: Drawn<D>, late: bool) -> Result<(), String> {
+        let g = self.generator;
+        let Drawn { grid, drawn, .. } = d;
+        let kids = self.tree.children(self.id);
+        let parent = self.tree.parent(self.id);
+        let mut targets = drawn.map(|(t, _)| t).unwrap_or_default();
         let t = self.stamp();
         let mut got = self
             .collect(1, |m| matches!(m, Message::Band(_) | Message::Topology(_)))
@@ -1146,6 +1261,7 @@ where
         }
         self.links = topo.links;
         let peer_h = topo.peer_h;
+        let own_h = topo.own_h;
         let n_links = self.links.len();
 
         // migration: every particle to the cell of its nearest generator image
@@ -1164,8 +1280,9 @@ where
         let mut ks = Vec::new();
         {
             let (vh, rh, eh) = self.stepper.half_step();
-            let has_half = vh.len() == self.p.len();
-            let sh = self.stepper.solid_half_step();
+            // at a step's end the particles are whole: the next drift starts from them
+            let has_half = !late && vh.len() == self.p.len();
+            let sh = if late { &[][..] } else { self.stepper.solid_half_step() };
             let s_half = |i: usize| sh.get(i).copied().or_else(|| self.p.solid.as_ref().map(|sf| sf.s[i]));
             let zero = Vector::<D>::zeros();
             for (i, target) in targets.iter().enumerate() {
@@ -1250,6 +1367,12 @@ where
             self.stepper.set_solid_half_step(ks);
         }
         self.stepper.invalidate();
+        // the peers chose their halos for this cell assuming at most `own_h`: a late
+        // rebuild's bound was predicted at the drift, so a step that ended above it declares
+        // the next step's list stale (that step is redone as a rebuild step)
+        if late && self.p.h.iter().any(|&h| h > own_h) {
+            self.h_short = true;
+        }
         self.book("migrate: receive", Cat::Exchange, t);
 
         let t = self.stamp();
@@ -1277,7 +1400,15 @@ where
             }
         }
         self.book("rebuild, halo choice", Cat::Compute, t);
+        Ok(())
+    }
+
+    /// Full halos to every link, in the members chosen at the last rebuild (after its drift,
+    /// or at the end of the last step), from the current state.
+    fn send_full_halos(&mut self, step: u64) -> Result<(), String> {
         let t = self.stamp();
+        let n_links = self.links.len();
+        let shifts: Vec<Vector<D>> = self.links.iter().map(|l| l.shift(&self.domain)).collect();
         self.halos = vec![Halo::default(); n_links];
         self.halo_pairs = vec![Vec::new(); n_links];
         for (l, shift) in shifts.iter().enumerate() {

@@ -83,6 +83,36 @@ impl std::str::FromStr for ReplaceWeight {
     }
 }
 
+/// Which rebuilds a pipelined run takes at the end of a step instead of after the next
+/// drift ([`crate::message::StepCommand::late`]): a late rebuild's links round runs during
+/// the step's force pass instead of holding every cell before it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LateRebuild {
+    /// Every rebuild after its step's drift, behind the links round.
+    #[default]
+    Off,
+    /// The generator moves' rebuilds (balancing windows): they are due anyway, and late
+    /// they take effect one step later.
+    Moves,
+    /// Those and the skin test's, where the test predicted for the next step's drift fails
+    /// while the one-step test holds. A list built at a step's end must also cover the next
+    /// drift, so short-lived lists rebuild more often.
+    All,
+}
+
+impl std::str::FromStr for LateRebuild {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "off" | "false" => Ok(LateRebuild::Off),
+            "moves" => Ok(LateRebuild::Moves),
+            "all" | "true" => Ok(LateRebuild::All),
+            other => Err(format!("'{other}': expected off, moves or all")),
+        }
+    }
+}
+
 /// How the balancer moves the generators in balance mode (flow mode always uses `nearest`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -169,6 +199,10 @@ pub struct DecompositionConfig {
     /// band costs the second round. Results do not depend on it.
     #[serde(default = "default_band_hint")]
     pub band_hint: f64,
+    /// Late rebuilds (pipelined time step only): which rebuilds are taken at the end of a
+    /// step, their links round running during its force pass.
+    #[serde(default)]
+    pub late_rebuild: LateRebuild,
 }
 
 fn default_band_hint() -> f64 {
@@ -199,6 +233,7 @@ impl Default for DecompositionConfig {
             replace_by: ReplaceWeight::Compute,
             tree_fanout: 16,
             band_hint: default_band_hint(),
+            late_rebuild: LateRebuild::Off,
         }
     }
 }

@@ -23,6 +23,7 @@ use csph_physics::diagnostics::Totals;
 use csph_physics::stepper::FRAMES_ALL;
 use serde::{Deserialize, Serialize};
 
+use crate::config::LateRebuild;
 use crate::config::{BalanceMethod, DecompositionConfig, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
@@ -71,10 +72,12 @@ pub struct StepStat {
     pub wait_sum_s: f64,
     /// Σ exchange seconds.
     pub exchange_sum_s: f64,
-    /// Whether the step rebuilt.
+    /// Whether the step rebuilt (after its drift, in a redo, or at its end).
     pub rebuild: bool,
     /// Largest command latency (s) over cells.
     pub command_latency_max_s: f64,
+    /// Whether it rebuilt at its end (a late rebuild that was not redone).
+    pub late: bool,
 }
 
 /// Everything the coordinator carries from step to step (what a checkpoint stores besides
@@ -120,6 +123,9 @@ pub struct CoordinatorState<const D: usize> {
     /// redo, the first rebuild of a run) or with one short of the exact band.
     #[serde(default)]
     pub band_rounds: u64,
+    /// Of the rebuilds, those taken at the end of a step ([`StepCommand::late`]).
+    #[serde(default)]
+    pub late_rebuilds: u64,
     /// Largest smoothing length in the cells' last end-of-step reports (0: none yet): the
     /// next rebuild's band hint is `config.band_hint · reach · h_max`.
     #[serde(default)]
@@ -167,6 +173,7 @@ impl<const D: usize> CoordinatorState<D> {
             rebuilds: 0,
             redos: 0,
             band_rounds: 0,
+            late_rebuilds: 0,
             h_max: 0.0,
             frame_velocity: None,
             next: None,
@@ -355,6 +362,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 redo: None,
                 band_hint: None,
                 frame_velocity: None,
+                late: false,
             },
         };
         // a resumed run's writer gets the records so far first
@@ -390,7 +398,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 break;
             }
             if cmd.rebuild {
-                self.rebuild_round().await?;
+                self.rebuild_round(None).await?;
             }
             let step = cmd.step;
             // pipelined: decide the next step from the cells' reports after their drift, and
@@ -412,12 +420,20 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 let gens_now = stale.then(|| self.state.generators.clone());
                 self.state.t += cmd.dt;
                 self.state.step = step;
-                let votes = early.iter().map(|e| (e.dt, e.rebuild));
+                let votes = early.iter().map(|e| (e.dt, e.rebuild, e.rebuild2));
                 let mut c = self.next_command(votes, &last_reports)?;
                 c.redo = gens_now;
                 self.issue(&c, false)?;
                 next = Some(c);
                 issued = true;
+            }
+            if cmd.late {
+                // the links of this step's late rebuild: the cells sent their geometry after
+                // the drift and wait for the links at the step's end (on this step's
+                // generators: the decision above may have moved them again)
+                let gens = cmd.generators.clone();
+                self.rebuild_round(gens).await?;
+                self.state.late_rebuilds += 1;
             }
             let mut reports = self.gather_reports(step).await?;
             let redo = next.as_ref().is_some_and(|c| c.redo.is_some());
@@ -427,7 +443,9 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 tracing::debug!(step, "pair list stale after the drift: the step is redone");
                 self.state.redos += 1;
                 self.absorb_timings(&reports);
-                self.rebuild_round().await?;
+                // on the generators the cells redo it on (the decision may have moved them)
+                let gens = next.as_ref().and_then(|c| c.redo.clone());
+                self.rebuild_round(gens).await?;
                 reports = self.gather_reports(step).await?;
             }
             let mut wall = t0.elapsed().as_secs_f64();
@@ -437,12 +455,14 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 vt_prev = now;
                 let cells: Vec<(f64, f64, f64)> =
                     reports.iter().map(|r| (r.compute_s, r.wait_s, r.exchange_s)).collect();
-                c.clocks().record_step(step, wall, cmd.rebuild || redo, &cells);
+                c.clocks()
+                    .record_step(step, wall, cmd.rebuild || cmd.late || redo, &cells);
             }
             let mut st = StepStat {
                 step,
                 wall_s: wall,
-                rebuild: cmd.rebuild || redo,
+                rebuild: cmd.rebuild || cmd.late || redo,
+                late: cmd.late && !redo,
                 ..Default::default()
             };
             for r in &reports {
@@ -470,7 +490,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                     self.state.step = step;
                     self.record_probes(&reports)?;
                     self.absorb(&reports);
-                    cmd = self.next_command(reports.iter().map(|r| (r.dt, r.rebuild)), &reports)?;
+                    cmd = self.next_command(reports.iter().map(|r| (r.dt, r.rebuild, 0)), &reports)?;
                 }
             }
             last_reports = reports;
@@ -538,9 +558,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         self.send(self.n + 1, Message::CheckpointMeta(Box::new(st)))
     }
 
-    /// A rebuild step's rounds: the links drawn, the rebuild counted.
-    async fn rebuild_round(&mut self) -> Result<(), String> {
-        self.draw_links().await?;
+    /// A rebuild step's rounds: the links drawn (on `gens`, or the current generators), the
+    /// rebuild counted.
+    async fn rebuild_round(&mut self, gens: Option<Vec<Vector<D>>>) -> Result<(), String> {
+        let gens = gens.unwrap_or_else(|| self.state.generators.clone());
+        self.draw_links(&gens).await?;
         if let Some(c) = self.clock.as_mut() {
             c.charge();
         }
@@ -548,23 +570,26 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         Ok(())
     }
 
-    /// The next command from the cells' `(dt candidate, failing skin-test frames)` in cell order (the
-    /// limiter is the first cell with the smallest candidate), with its probe request.
+    /// The next command from the cells' `(dt candidate, failing skin-test frames one and two
+    /// steps ahead)` in cell order (the limiter is the first cell with the smallest
+    /// candidate), with its probe request.
     fn next_command(
         &mut self,
-        votes: impl Iterator<Item = (f64, u8)>,
+        votes: impl Iterator<Item = (f64, u8, u8)>,
         reports: &[StepReport<D>],
     ) -> Result<StepCommand<D>, String> {
-        let (mut dt_cand, mut limiter, mut failing) = (f64::INFINITY, 0, 0u8);
-        for (c, (dt, rebuild)) in votes.enumerate() {
+        let (mut dt_cand, mut limiter, mut failing, mut failing2) = (f64::INFINITY, 0, 0u8, 0u8);
+        for (c, (dt, rebuild, rebuild2)) in votes.enumerate() {
             if dt < dt_cand {
                 (dt_cand, limiter) = (dt, c);
             }
             failing |= rebuild;
+            failing2 |= rebuild2;
         }
         // the lists hold while one skin-test frame holds in every cell
         let any_rebuild = failing == FRAMES_ALL;
-        let mut cmd = self.decide(dt_cand, limiter, any_rebuild, reports)?;
+        let any_late = failing2 == FRAMES_ALL;
+        let mut cmd = self.decide(dt_cand, limiter, any_rebuild, any_late, reports)?;
         cmd.probe = !cmd.stop && (0..self.probes.len()).any(|k| self.probe_due(k, self.state.t + cmd.dt));
         Ok(cmd)
     }
@@ -589,7 +614,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// hint; where the exact band (`reach · h_max`) exceeds the hint, or there was none,
     /// broadcasts the band and gathers the needs again. Sends each cell its links (each need
     /// within the band, with its reverse).
-    async fn draw_links(&mut self) -> Result<(), String> {
+    async fn draw_links(&mut self, gens: &[Vector<D>]) -> Result<(), String> {
         let geo = self.gather(|m| matches!(m, Message::Geometry(_))).await?;
         let mut h_of = vec![f64::NAN; self.n];
         let mut hints = Vec::new();
@@ -633,7 +658,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 })
                 .collect();
         }
-        self.state.links = links_from_needs(&self.state.generators, &needs, band, &self.domain);
+        self.state.links = links_from_needs(gens, &needs, band, &self.domain);
         // a cell's largest h after the migration: its own and its migrants', which come
         // along its links
         let h_after: Vec<f64> = self
@@ -654,6 +679,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             let topo = Topology {
                 links: links.clone(),
                 peer_h: links.iter().map(|l| h_after[l.peer]).collect(),
+                own_h: h_after[c],
             };
             down[child - kids.start].push((c as u32, topo));
         }
@@ -760,8 +786,16 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         dt_cand: f64,
         limiter: usize,
         any_rebuild: bool,
+        any_late: bool,
         reports: &[StepReport<D>],
     ) -> Result<StepCommand<D>, String> {
+        let late = if self.pipelined {
+            self.config.late_rebuild
+        } else {
+            LateRebuild::Off
+        };
+        let late_ok = late != LateRebuild::Off;
+        let any_late = any_late && late == LateRebuild::All;
         let n = self.n;
         let s = &mut self.state;
         let (t, t_end) = (s.t, self.t_end);
@@ -787,12 +821,16 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             redo: None,
             band_hint: None,
             frame_velocity: None,
+            late: false,
         };
         if t >= t_end * (1.0 - 1e-12) {
             cmd.stop = true;
             return Ok(cmd);
         }
+        // a rebuild this step: a checkpoint's or a re-placement's (`forced`); at the latest at
+        // this step's end: a generator move's (`moved`)
         let mut forced = false;
+        let mut moved = false;
         let k = self.config.balance_every;
         // a window closes every K steps, or (with a trigger) early, after at least half of
         // them, once the cells' compute over it is that far out of balance
@@ -909,7 +947,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         if let Some((since, _)) = &s.pending_since
             && s.step >= since + self.config.balance_defer
         {
-            forced = true;
+            moved = true;
         }
         let ce = self.config.checkpoint_every;
         if ce > 0 && s.step > 0 && s.step % ce == 0 {
@@ -927,8 +965,14 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             ));
         }
         cmd.dt = dt;
-        cmd.rebuild = any_rebuild || forced;
-        if cmd.rebuild {
+        // a rebuild the skin needs before this step, or that a checkpoint or a re-placement
+        // needs, is taken now; one the skin needs before the step after, or a generator
+        // move's, at this step's end where the scene allows (late rebuild)
+        cmd.rebuild = any_rebuild || forced || (moved && !late_ok);
+        // (never in the last step: nothing would use its list)
+        let last = t + dt >= t_end * (1.0 - 1e-12);
+        cmd.late = !cmd.rebuild && late_ok && !last && (any_late || moved);
+        if cmd.rebuild || cmd.late {
             if let Some(g) = s.pending.take() {
                 s.generators = g;
                 // the extent balancer's second-order term (the other methods ignore it)
@@ -942,10 +986,12 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 cmd.band_hint = Some(self.config.band_hint * self.reach * s.h_max);
             }
             cmd.frame_velocity = s.frame_velocity;
-            cmd.placement = self
-                .pending_placement
-                .take()
-                .map(|p| p.into_iter().map(|r| r as u32).collect());
+            if cmd.rebuild {
+                cmd.placement = self
+                    .pending_placement
+                    .take()
+                    .map(|p| p.into_iter().map(|r| r as u32).collect());
+            }
         }
         Ok(cmd)
     }

@@ -51,7 +51,7 @@ use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
-pub use config::{BalanceMethod, ConfigError, DecompositionConfig, Mode, Placement, ReplaceWeight};
+pub use config::{BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, Mode, Placement, ReplaceWeight};
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 
@@ -62,7 +62,7 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
 /// particle and halo columns travel as byte strings, [`csph_physics::columns`]).
-pub const PROTOCOL_VERSION: u32 = 6;
+pub const PROTOCOL_VERSION: u32 = 7;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]
@@ -168,6 +168,8 @@ pub struct RunResult<const D: usize> {
     pub redos: u64,
     /// Rebuild rounds that needed the separate halo-band round (no band hint, or one short).
     pub band_rounds: u64,
+    /// Of the rebuilds, those taken at the end of a step (`decomposition.late_rebuild`).
+    pub late_rebuilds: u64,
     /// Totals at the start and at the end (reduced in cell order).
     pub start_totals: Option<Totals<D>>,
     /// Totals at the end.
@@ -717,6 +719,7 @@ where
         rebuilds: co.state.rebuilds,
         redos: co.state.redos,
         band_rounds: co.state.band_rounds,
+        late_rebuilds: co.state.late_rebuilds,
         start_totals: co.state.start_totals,
         end_totals: co.state.last_totals,
         load_rows: co.state.load_rows.clone(),

@@ -303,6 +303,14 @@ pub struct StepCommand<const D: usize> {
     /// cells' velocities in their last end-of-step reports (`None`: keep the current one).
     #[serde(default)]
     pub frame_velocity: Option<Vector<D>>,
+    /// Late rebuild (pipelined time step): this step runs on the current pair list and halos,
+    /// which the two-step look-ahead expects to hold through it, and rebuilds at its end, for
+    /// the next step, on `generators`. The geometry and link needs leave right after the
+    /// drift (the positions are final then), so the links round runs while the cells compute
+    /// their forces; after the kick each cell migrates its particles, rebuilds its list and
+    /// chooses its halos, and the next step sends full halos after its drift.
+    #[serde(default)]
+    pub late: bool,
 }
 
 /// What a cell reports right after the drift and state phase of a step when the time step is
@@ -320,6 +328,11 @@ pub struct EarlyReport {
     /// previous rates: a prediction, checked after the next drift): the mask of the skin-test
     /// frames it fails in this cell ([`csph_physics::stepper::FRAMES_ALL`]: all of them).
     pub rebuild: u8,
+    /// The same test as the next step's drift would take it, predicted
+    /// ([`csph_physics::stepper::Stepper::rebuild_frames_two_ahead`]): where every frame fails
+    /// in some cell but the one-step test holds, the next step rebuilds late, at its end.
+    #[serde(default)]
+    pub rebuild2: u8,
     /// The skin-test frames in which this step's pair list is stale here (test after the
     /// drift): where every frame fails in some cell, the step must be redone.
     pub stale: u8,
@@ -390,6 +403,12 @@ pub struct Topology<const D: usize> {
     /// `|x_ij| < reach_factor · (h_i + h_j)/2`, so particle `i` goes into a link's halo only
     /// within `reach_factor · (h_i + peer_h)/2` of the bisector.
     pub peer_h: Vec<f64>,
+    /// The bound on this cell's own largest smoothing length after the migration that its
+    /// peers' halo choice assumes. A late rebuild draws the links from the smoothing lengths
+    /// predicted at the drift; a cell that ends its step above this bound declares its next
+    /// step's list stale (the step is then redone as a rebuild step).
+    #[serde(default)]
+    pub own_h: f64,
 }
 
 /// What a frame sent to the writer is for.

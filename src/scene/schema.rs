@@ -115,6 +115,10 @@ pub struct DecompositionSpec {
     /// the link needs then travel with the geometry report (one round, not two). Results do
     /// not depend on it.
     pub band_hint: Option<f64>,
+    /// Late rebuilds (with `method.pipelined_dt`): `off`, `moves` (generator moves' rebuilds
+    /// at the end of a step, their links round hidden behind its force pass) or `all` (the
+    /// skin test's too). Results agree to round-off either way.
+    pub late_rebuild: Option<csph_runtime::LateRebuild>,
 }
 
 /// The `decomposition.replace` key: a threshold or on/off.
