@@ -804,8 +804,9 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// acceleration), would fail; `fresh`: for a list built from the current state. A
     /// pipelined runtime rebuilds at the end of the next step where this fails everywhere
     /// and the one-step test holds (late rebuild): it predicts the one-step test the runtime
-    /// would otherwise take at the next step's drift, so it neither adds rebuilds nor takes
-    /// them a step early more often than the prediction errs; a miss is caught as before.
+    /// would otherwise take at the next step's drift. A list built at a step's end must also
+    /// cover the next drift, so lists that live a few steps rebuild more often this way
+    /// (BENCHMARKS, session 16); a miss is caught by the test after the drift as before.
     pub fn rebuild_frames_two_ahead(&self, p: &Particles<D>, dt: f64, fresh: bool) -> u8 {
         if !fresh && (self.need_rebuild || self.x_build.len() != p.len()) {
             return FRAMES_ALL;
