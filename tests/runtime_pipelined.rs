@@ -96,6 +96,18 @@ fn summary_u64(out: &Path, key: &str) -> u64 {
 
 const SEDOV: &[&str] = &["lattice.spacing=0.025", "t_end=0.01", "method.pipelined_dt=true"];
 
+/// 16 cells in balance mode, a window every 3 steps.
+const BALANCED: &[&str] = &[
+    "--cells",
+    "16",
+    "--decomposition",
+    "balance",
+    "--sigma",
+    "0.5",
+    "--balance-every",
+    "3",
+];
+
 /// A step redone on every cell gives the single-cell driver's state (the redo is a rebuild
 /// step from the kept state, and a rebuild changes only the summation order), and the run
 /// counts it. Without the injection the same run redoes nothing here, so the redo is the
@@ -136,18 +148,7 @@ fn pipelined_balancing_leaves_the_single_cell_state() {
         "inputs/sedov2d.toml",
         SEDOV,
         &bal,
-        &[
-            "--cells",
-            "16",
-            "--threads",
-            "2",
-            "--decomposition",
-            "balance",
-            "--sigma",
-            "0.5",
-            "--balance-every",
-            "3",
-        ],
+        &[BALANCED, &["--threads", "2"]].concat(),
         None,
     );
     let d = max_diff(&single.join("final.csv"), &bal.join("final.csv"));
@@ -165,9 +166,8 @@ fn late_steps(out: &Path) -> Vec<bool> {
 /// Late rebuilds (`--late-rebuild`): a rebuild taken at the end of a step, its links drawn
 /// from the geometry the cells sent after the drift and the migration made from the
 /// end-of-step state, changes only the summation order, so the state is the single-cell
-/// driver's: with the balancing windows' moves rebuilt late; with the skin test's too, on a
-/// combining tree of fan-out 2 (a cell with children reports its subtree at the step's end)
-/// and two threads; and with a late step redone (injected stale list), which undoes its
+/// driver's: with the balancing windows' moves rebuilt late; with the skin test's too, on
+/// two threads; and with a late step redone (injected stale list), which undoes its
 /// migration with the rest of the step. Each run must take late rebuilds, and the injected
 /// step must be one of them.
 #[test]
@@ -175,18 +175,8 @@ fn late_rebuilds_leave_the_single_cell_state() {
     let dir = scratch("late");
     let single = dir.join("single");
     run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
-    let bal = [
-        "--cells",
-        "16",
-        "--decomposition",
-        "balance",
-        "--sigma",
-        "0.5",
-        "--balance-every",
-        "3",
-    ];
     let (moves, all, redone) = (dir.join("moves"), dir.join("all"), dir.join("redone"));
-    let with = |more: &[&'static str]| -> Vec<&'static str> { bal.iter().chain(more).copied().collect() };
+    let with = |more: &[&'static str]| [BALANCED, more].concat();
     run(
         "inputs/sedov2d.toml",
         SEDOV,
@@ -200,7 +190,7 @@ fn late_rebuilds_leave_the_single_cell_state() {
         "inputs/sedov2d.toml",
         SEDOV,
         &all,
-        &with(&["--late-rebuild", "all", "--tree-fanout", "2", "--threads", "2"]),
+        &with(&["--late-rebuild", "all", "--threads", "2"]),
         None,
     );
     run(
@@ -215,7 +205,7 @@ fn late_rebuilds_leave_the_single_cell_state() {
     assert!(!late_steps(&redone)[7], "the redone step 7 still counts as late");
     for (what, out) in [
         ("moves", &moves),
-        ("all, fan-out 2", &all),
+        ("all, 2 threads", &all),
         ("moves, step 7 redone", &redone),
     ] {
         assert!(summary_u64(out, "late_rebuilds") > 0, "{what}: no late rebuild");

@@ -136,6 +136,9 @@ pub(crate) struct Cell<const D: usize, K: Kernel, S: PairScheme<D>, T: Transport
     self_images0: bool,
     /// Where a moving cell leaves its receiver and stepper (MPI).
     pub pool: Option<Arc<Pool<D, K, S, T::Rx>>>,
+    /// Late rebuilds for the skin test too (`LateRebuild::All`): the early report carries the
+    /// test predicted for the next drift (otherwise the coordinator would not read it).
+    pub late_skin: bool,
     /// The run's probes (a candidate for each is reported when a command asks).
     pub probes: Arc<Vec<ProbeSpec<D>>>,
     /// The combining tree of commands, reports and rebuild rounds.
@@ -218,6 +221,7 @@ where
             last_cmd: None,
             full_due: false,
             h_short: false,
+            late_skin: false,
             id,
             coordinator: n_cells,
             writer: n_cells + 1,
@@ -808,18 +812,15 @@ where
         }
         // a late rebuild's geometry leaves now (the positions are the step's final ones), so
         // its links round runs during the force pass; the smoothing lengths are bounded by
-        // their prediction a step ahead (checked at the end). A cell with children in the
-        // combining tree reports its subtree at the step's end.
+        // their prediction a step ahead (checked at the end). (A pipelined run's tree is
+        // flat: no cell waits here for children.)
         let mut late_drawn = None;
         if late {
             let gens = self.take_generators(cmd)?;
             let h_bound = LATE_H_MARGIN * self.stepper.h_max_within(&self.p, dt);
             let mut d = self.draw_geometry(gens, cmd.band_hint, h_bound);
-            let leaf = self.tree.children(self.id).is_empty();
-            if leaf {
-                self.report_geometry(&mut d).await?;
-            }
-            late_drawn = Some((d, leaf));
+            self.report_geometry(&mut d).await?;
+            late_drawn = Some(d);
         }
         let has = !self.p.is_empty();
         if self.stepper.needs_prepass() {
@@ -894,10 +895,7 @@ where
             self.stepper.stats.steps += 1;
         }
         self.book("forces, halo pairs; kick", Cat::Compute, t);
-        if let Some((mut d, reported)) = late_drawn {
-            if !reported {
-                self.report_geometry(&mut d).await?;
-            }
+        if let Some(d) = late_drawn {
             self.receive_links(tag, d, true).await?;
             self.full_due = true;
         }
@@ -926,16 +924,15 @@ where
         // the same positions): only the steps after this one count (masks of the skin-test
         // frames that fail here, one and two steps ahead; an empty cell fails none)
         let fresh = cmd.rebuild || cmd.late;
-        let (rebuild, rebuild2) = match (has, fresh) {
-            (false, _) => (0, 0),
-            (true, true) => (
-                self.stepper.rebuild_frames_within_fresh(&self.p, dt),
-                self.stepper.rebuild_frames_two_ahead(&self.p, dt, true),
-            ),
-            (true, false) => (
-                self.stepper.rebuild_frames_within(&self.p, dt),
-                self.stepper.rebuild_frames_two_ahead(&self.p, dt, false),
-            ),
+        let rebuild = match (has, fresh) {
+            (false, _) => 0,
+            (true, true) => self.stepper.rebuild_frames_within_fresh(&self.p, dt),
+            (true, false) => self.stepper.rebuild_frames_within(&self.p, dt),
+        };
+        let rebuild2 = if has && self.late_skin {
+            self.stepper.rebuild_frames_two_ahead(&self.p, dt, fresh)
+        } else {
+            0
         };
         let injected = injected_fault().is_some_and(|f| f.stale && f.cell == self.id && f.step == cmd.step);
         let h_short = std::mem::take(&mut self.h_short);

@@ -23,8 +23,7 @@ use csph_physics::diagnostics::Totals;
 use csph_physics::stepper::FRAMES_ALL;
 use serde::{Deserialize, Serialize};
 
-use crate::config::LateRebuild;
-use crate::config::{BalanceMethod, DecompositionConfig, Mode, ReplaceWeight};
+use crate::config::{BalanceMethod, DecompositionConfig, LateRebuild, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
 use crate::message::{EarlyReport, Message, StepCommand, StepReport, Topology};

@@ -532,6 +532,7 @@ where
     // a pipelined time step sends commands and reports directly: a cell that forwarded them
     // down or merged them up the tree would hold its subtree to its own pace every step
     let fanout = if pipelined { 0 } else { cfg.tree_fanout };
+    let late_skin = pipelined && cfg.late_rebuild == LateRebuild::All;
     let mut coord_cfg = cfg.clone();
     coord_cfg.tree_fanout = fanout;
     // cells that may move here later find a stepper and their receiver in the pool
@@ -603,6 +604,7 @@ where
             cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
             cell.probes = probes.clone();
             cell.tree = tree::Tree::new(n, fanout);
+            cell.late_skin = late_skin;
             handles.push(tokio::spawn(cell.run()));
         }
         let host_task = host.map(|(mut hrx, pool)| {
@@ -630,6 +632,7 @@ where
                                 cell::Cell::adopt(*a, n, st, transport.clone(), rx, epoch, trace_steps, pool.clone());
                             cell.probes = probes.clone();
                             cell.tree = tree::Tree::new(n, fanout);
+                            cell.late_skin = late_skin;
                             adopted.push(tokio::spawn(cell.run()));
                         }
                         Message::Done => break,
