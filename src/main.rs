@@ -54,6 +54,15 @@ struct DecompositionArgs {
     /// (one diffusion step, capped at a quarter of the nearest-generator distance) [extent].
     #[arg(long, value_name = "METHOD")]
     balance_method: Option<String>,
+    /// What the balancer counts as a cell's load (balance mode): `compute` (compute time
+    /// over the window's time) or `busy` (compute + exchange: packing, encoding, unpacking
+    /// messages) [compute].
+    #[arg(long, value_name = "LOAD")]
+    balance_load: Option<String>,
+    /// Weights of a halo pair and of a particle against an own pair in the `pairs` load,
+    /// e.g. `1.0,1.0` [1.0,1.0].
+    #[arg(long, value_name = "W_HALO,W_PARTICLE")]
+    balance_weights: Option<String>,
     /// Second-order diffusion weight β of the `extent` method, in [1, 2); 1 = first order [1.5].
     #[arg(long, value_name = "BETA")]
     balance_momentum: Option<f64>,
@@ -167,6 +176,16 @@ impl DecompositionArgs {
                 (Some(m), _) => m.parse().map_err(|e| anyhow::anyhow!("--balance-method {e}"))?,
                 (None, Some(m)) => m,
                 (None, None) => defaults.balance_method,
+            },
+            balance_load: match (&self.balance_load, spec.balance_load) {
+                (Some(m), _) => m.parse().map_err(|e| anyhow::anyhow!("--balance-load {e}"))?,
+                (None, Some(m)) => m,
+                (None, None) => defaults.balance_load,
+            },
+            balance_weights: match (&self.balance_weights, spec.balance_weights) {
+                (Some(w), _) => parse_weights(w).map_err(|e| anyhow::anyhow!("--balance-weights {e}"))?,
+                (None, Some(w)) => w,
+                (None, None) => defaults.balance_weights,
             },
             balance_momentum: self
                 .balance_momentum
@@ -419,5 +438,18 @@ fn real_main() -> Result<()> {
             );
             Ok(())
         }
+    }
+}
+
+/// `W_HALO,W_PARTICLE`: two numbers (their range is checked with the rest of the
+/// decomposition).
+fn parse_weights(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<&str> = s.split(',').map(str::trim).collect();
+    match v.as_slice() {
+        [a, b] => {
+            let num = |x: &str| x.parse::<f64>().map_err(|_| format!("'{s}': '{x}' is not a number"));
+            Ok([num(a)?, num(b)?])
+        }
+        _ => Err(format!("'{s}': expected two numbers, W_HALO,W_PARTICLE")),
     }
 }

@@ -2,7 +2,8 @@
 //! ([`csph_runtime`]). Same models, walls and time-step rule as the single-cell driver
 //! ([`crate::run`]); the particles are split into Voronoi cells, each an actor. Writes, besides
 //! the usual outputs, `trace.json` (Chrome trace events: pid 0, tid = cell), `load.csv`
-//! (per-cell load per balancing step), `steps.csv` (per-step timings), `decomposition.png`
+//! (per-cell load per balancing step), `work.csv` (per cell and window: seconds and pair
+//! counts), `steps.csv` (per-step timings), `decomposition.png`
 //! (2D: particles coloured by cell) and, with `checkpoint_every > 0`, `checkpoint.bin`.
 //!
 //! Under `mpirun` (feature `mpi`) every rank runs this driver on the same scene; rank 0 holds
@@ -459,6 +460,10 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         output::write_atomic(
             dir.path("load.csv"),
             csph_runtime::output::load_csv(&res.load_rows).as_bytes(),
+        )?;
+        output::write_atomic(
+            dir.path("work.csv"),
+            csph_runtime::output::work_csv(&res.load_rows).as_bytes(),
         )?;
         let mut steps_csv = String::from(
             "step,wall_s,compute_sum_s,compute_max_s,wait_sum_s,exchange_sum_s,rebuild,command_latency_max_s,late\n",

@@ -224,6 +224,21 @@ fn bad_decomposition_key_names_file_line_and_key() {
     let msg = stderr(&o);
     assert!(msg.contains("decomposition.sigma") && msg.contains("1.3"), "{msg}");
     assert!(msg.contains(&format!(":{}:", line_of(&path, "sigma = 1.3"))), "{msg}");
+    // the pairs load's weights are >= 0
+    let path = sod_variant("bad_weights", |t| {
+        t + "\n[decomposition]\ncells = 4\nbalance_weights = [1.0, -2.0]\n"
+    });
+    let o = csph(&["check", path.to_str().expect("utf8")]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(
+        msg.contains("decomposition.balance_weights") && msg.contains("-2"),
+        "{msg}"
+    );
+    assert!(
+        msg.contains(&format!(":{}:", line_of(&path, "balance_weights = [1.0, -2.0]"))),
+        "{msg}"
+    );
     // the re-placement threshold is a fraction in [0, 1), in the scene and on the CLI
     let path = sod_variant("bad_replace", |t| t + "\n[decomposition]\ncells = 4\nreplace = 1.5\n");
     let o = csph(&["check", path.to_str().expect("utf8")]);

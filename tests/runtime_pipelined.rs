@@ -138,7 +138,8 @@ fn a_redone_step_leaves_the_single_cell_state() {
 }
 
 /// Balance mode moves generators every window; with the pipelined step its shifts are
-/// decided from the loads one step older, and the state is still the single-cell driver's.
+/// decided from the loads one step older, and the state is still the single-cell driver's,
+/// with the load measured as compute time (the default) or as busy time.
 #[test]
 fn pipelined_balancing_leaves_the_single_cell_state() {
     let dir = scratch("balance");
@@ -153,6 +154,78 @@ fn pipelined_balancing_leaves_the_single_cell_state() {
     );
     let d = max_diff(&single.join("final.csv"), &bal.join("final.csv"));
     assert!(d <= 1e-10, "16 balanced cells vs the single-cell driver: {d:e}");
+    // balanced on busy time (compute + exchange): other generator moves, the same state
+    let busy = dir.join("busy");
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &busy,
+        &[BALANCED, &["--balance-load", "busy"]].concat(),
+        None,
+    );
+    let s = std::fs::read_to_string(busy.join("summary.json")).expect("summary.json");
+    assert!(
+        s.contains("\"balance_load\": \"busy\""),
+        "the busy load was not taken: {s}"
+    );
+    let d = max_diff(&single.join("final.csv"), &busy.join("final.csv"));
+    assert!(
+        d <= 1e-10,
+        "16 cells balanced on busy time vs the single-cell driver: {d:e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Balanced on the pairs load (work counts, no timing), a run is reproducible: with 1 and 2
+/// worker threads the generator moves, and so the final state, are bitwise the same, and it
+/// is the single-cell driver's state to the invariance tolerance. (Balanced on measured
+/// times, two identical runs move their generators differently.)
+#[test]
+fn balancing_on_pair_counts_is_reproducible_bit_for_bit() {
+    let dir = scratch("pairs");
+    let (single, one, two) = (dir.join("single"), dir.join("one"), dir.join("two"));
+    run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
+    let pairs = ["--balance-load", "pairs", "--balance-weights", "1.0,0.8"];
+    run("inputs/sedov2d.toml", SEDOV, &one, &[BALANCED, &pairs].concat(), None);
+    run(
+        "inputs/sedov2d.toml",
+        SEDOV,
+        &two,
+        &[BALANCED, &pairs, &["--threads", "2"]].concat(),
+        None,
+    );
+    let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    // the load columns (step, time, imbalance, then the cells' loads; not the timings)
+    let loads = |out: &Path| -> Vec<String> {
+        let t = read(&out.join("load.csv"));
+        let head: Vec<&str> = t.lines().next().expect("header").split(',').collect();
+        t.lines()
+            .skip(1)
+            .map(|l| {
+                l.split(',')
+                    .zip(&head)
+                    .filter(|(_, h)| !matches!(**h, "emulated_share" | "rank_imbalance"))
+                    .map(|(v, _)| v)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    let (l1, l2) = (loads(&one), loads(&two));
+    assert!(l1.len() >= 3, "too few balancing windows: {l1:?}");
+    assert_eq!(l1, l2, "the pairs load differs between 1 and 2 threads");
+    // the loads are not all equal: the balancer had something to do
+    assert!(l1.iter().any(|r| !r.split(',').nth(2).unwrap().starts_with("1.000000")));
+    assert_eq!(
+        read(&one.join("final.csv")),
+        read(&two.join("final.csv")),
+        "balanced on pair counts, 1 and 2 threads end in different states"
+    );
+    let d = max_diff(&single.join("final.csv"), &one.join("final.csv"));
+    assert!(
+        d <= 1e-10,
+        "16 cells balanced on pair counts vs the single-cell driver: {d:e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

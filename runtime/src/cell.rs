@@ -295,12 +295,15 @@ where
         cell
     }
 
+    /// The start of an interval. On virtual clocks it is the last charge (the end of the
+    /// last interval, or a send since): the instructions in between are booked with this
+    /// interval (see [`Self::book`]), and reading the thread's CPU clock here as well would
+    /// cost a system call per interval (≈ 1 µs, the emulator's own cost, not the run's).
+    /// Before any wait the clock is charged ([`Self::collect`]), so no other actor's CPU time
+    /// on this thread is ever booked here.
     fn stamp(&mut self) -> Stamp {
-        let vt = match self.clock.as_mut() {
-            Some(c) => {
-                c.charge();
-                c.now()
-            }
+        let vt = match self.clock.as_ref() {
+            Some(c) => c.now(),
             None => 0.0,
         };
         Stamp {
@@ -366,6 +369,12 @@ where
             } else {
                 k += 1;
             }
+        }
+        if got.len() < count
+            && let Some(c) = self.clock.as_mut()
+        {
+            // this cell's CPU time up to the wait is its own; other actors run during it
+            c.charge();
         }
         while got.len() < count {
             let env = self.rx.recv().await;
@@ -653,6 +662,8 @@ where
             compute_s: self.compute_s,
             wait_s: self.wait_s,
             exchange_s: self.exchange_s,
+            own_pairs: self.stepper.pairs().len() as u64,
+            halo_pairs: self.halo_pairs.iter().map(|h| h.len() as u64).sum(),
             total_s,
             command_latency_s: latency,
             probes,

@@ -140,6 +140,36 @@ impl std::str::FromStr for BalanceMethod {
     }
 }
 
+/// What the balancer counts as a cell's load `L = t / t_total` over a window.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BalanceLoad {
+    /// `t` = compute time (the original code's load).
+    #[default]
+    Compute,
+    /// `t` = compute + exchange time (packing, encoding, unpacking messages): the time a
+    /// cell is busy. With compute balanced, a cell with more boundary still takes longer per
+    /// step than one with less, and its neighbours wait for it; this balances that too.
+    Busy,
+    /// `t` = a count of the cell's work, no timing: own pairs + `w_h` halo pairs + `w_n`
+    /// particles summed over the window's steps ([`DecompositionConfig::balance_weights`]),
+    /// over the mean of the cells. Free of timing noise, and the same in every run, so a
+    /// balanced run is reproducible.
+    Pairs,
+}
+
+impl std::str::FromStr for BalanceLoad {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "compute" => Ok(BalanceLoad::Compute),
+            "busy" => Ok(BalanceLoad::Busy),
+            "pairs" => Ok(BalanceLoad::Pairs),
+            other => Err(format!("'{other}': expected compute, busy or pairs")),
+        }
+    }
+}
+
 /// Everything the runtime needs to know about the decomposition.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DecompositionConfig {
@@ -164,6 +194,13 @@ pub struct DecompositionConfig {
     /// How the balancer moves the generators (balance mode).
     #[serde(default)]
     pub balance_method: BalanceMethod,
+    /// What the balancer counts as load (balance mode).
+    #[serde(default)]
+    pub balance_load: BalanceLoad,
+    /// Weights `[w_h, w_n]` of a halo pair and of a particle against an own pair in the
+    /// `pairs` load (≥ 0, finite).
+    #[serde(default = "default_balance_weights")]
+    pub balance_weights: [f64; 2],
     /// Weight β of the second-order diffusion of the `extent` method, in [1, 2): the balancing
     /// move is `β ×` the diffusion step `+ (β − 1) ×` the previous window's; 1 = first order.
     #[serde(default = "default_momentum")]
@@ -209,6 +246,14 @@ fn default_band_hint() -> f64 {
     1.1
 }
 
+/// Own pairs, halo pairs and particles counted alike. Not fitted: on the jet no weights make
+/// the pair-list count track the compute (BENCHMARKS.md, issue 3, session 17).
+pub const DEFAULT_BALANCE_WEIGHTS: [f64; 2] = [1.0, 1.0];
+
+fn default_balance_weights() -> [f64; 2] {
+    DEFAULT_BALANCE_WEIGHTS
+}
+
 fn default_momentum() -> f64 {
     1.5
 }
@@ -224,6 +269,8 @@ impl Default for DecompositionConfig {
             balance_trigger: 0.0,
             balance_gain: 0.25,
             balance_method: BalanceMethod::Extent,
+            balance_load: BalanceLoad::Compute,
+            balance_weights: DEFAULT_BALANCE_WEIGHTS,
             balance_momentum: default_momentum(),
             balance_defer: 0,
             checkpoint_every: 0,
@@ -290,6 +337,9 @@ pub enum ConfigError {
     /// A balance trigger that is neither 0 nor above 1.
     #[error("balance_trigger = {0}: the compute max/mean that closes a window early must be above 1 (0 = never)")]
     BadBalanceTrigger(f64),
+    /// A negative or non-finite weight of the `pairs` load.
+    #[error("balance_weights = {0:?}: the weights of a halo pair and a particle must be finite and >= 0")]
+    BadBalanceWeights([f64; 2]),
     /// A band hint margin below 1 (other than 0) or not finite.
     #[error("band_hint = {0}: the margin over the last band must be at least 1 (0 = no hint)")]
     BadBandHint(f64),
@@ -321,6 +371,9 @@ impl DecompositionConfig {
                 sigma: self.sigma,
                 why: "flow mode means sigma = 0 (use balance for sigma > 0)",
             });
+        }
+        if self.balance_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(ConfigError::BadBalanceWeights(self.balance_weights));
         }
         if self.mode == Mode::Balance && self.sigma == 0.0 {
             return Err(ConfigError::BadSigma {

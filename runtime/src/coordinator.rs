@@ -23,7 +23,7 @@ use csph_physics::diagnostics::Totals;
 use csph_physics::stepper::FRAMES_ALL;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BalanceMethod, DecompositionConfig, LateRebuild, Mode, ReplaceWeight};
+use crate::config::{BalanceLoad, BalanceMethod, DecompositionConfig, LateRebuild, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
 use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
 use crate::message::{EarlyReport, Message, StepCommand, StepReport, Topology};
@@ -43,6 +43,12 @@ pub struct LoadRow {
     pub load: Vec<f64>,
     /// Compute seconds per cell over the window.
     pub compute_s: Vec<f64>,
+    /// Exchange seconds per cell over the window.
+    #[serde(default)]
+    pub exchange_s: Vec<f64>,
+    /// (own pairs, halo pairs, particles) per cell, summed over the window's steps.
+    #[serde(default)]
+    pub work: Vec<[f64; 3]>,
     /// max L / mean L.
     pub imbalance: f64,
     /// Σ compute / (N · max compute): the compute share of step time if every cell had its own
@@ -107,6 +113,10 @@ pub struct CoordinatorState<const D: usize> {
     pub compute_acc: Vec<f64>,
     /// Σ wall seconds per cell since the last balance.
     pub total_acc: Vec<f64>,
+    /// Σ exchange seconds per cell since the last balance (the `busy` load).
+    pub exchange_acc: Vec<f64>,
+    /// Σ (own pairs, halo pairs, particles) per cell since the last balance (the `pairs` load).
+    pub work_acc: Vec<[f64; 3]>,
     /// Totals at the start.
     pub start_totals: Option<Totals<D>>,
     /// Totals of the last step.
@@ -166,6 +176,8 @@ impl<const D: usize> CoordinatorState<D> {
             flow_acc: vec![Vector::zeros(); n],
             compute_acc: vec![0.0; n],
             total_acc: vec![0.0; n],
+            exchange_acc: vec![0.0; n],
+            work_acc: vec![[0.0; 3]; n],
             start_totals: None,
             last_totals: None,
             load_rows: Vec::new(),
@@ -773,6 +785,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         for (c, r) in reports.iter().enumerate() {
             s.compute_acc[c] += r.compute_s;
             s.total_acc[c] += r.total_s;
+            s.exchange_acc[c] += r.exchange_s;
+            let w = &mut s.work_acc[c];
+            w[0] += r.own_pairs as f64;
+            w[1] += r.halo_pairs as f64;
+            w[2] += r.n as f64;
         }
     }
 
@@ -844,15 +861,14 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         };
         if window {
             s.window_start = s.step;
-            let load: Vec<f64> = (0..n)
-                .map(|c| {
-                    if s.total_acc[c] > 0.0 {
-                        s.compute_acc[c] / s.total_acc[c]
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
+            let load = window_loads(
+                self.config.balance_load,
+                self.config.balance_weights,
+                &s.compute_acc,
+                &s.exchange_acc,
+                &s.total_acc,
+                &s.work_acc,
+            );
             let mean = load.iter().sum::<f64>() / n as f64;
             let max = load.iter().cloned().fold(0.0, f64::max);
             let ranks = self.transport.ranks();
@@ -866,6 +882,8 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 time: t,
                 load: load.clone(),
                 compute_s: s.compute_acc.clone(),
+                exchange_s: s.exchange_acc.clone(),
+                work: s.work_acc.clone(),
                 imbalance: if mean > 0.0 { max / mean } else { 1.0 },
                 emulated_share: if cmax > 0.0 { csum / (n as f64 * cmax) } else { 1.0 },
             });
@@ -940,6 +958,8 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             }
             s.compute_acc.iter_mut().for_each(|f| *f = 0.0);
             s.total_acc.iter_mut().for_each(|f| *f = 0.0);
+            s.exchange_acc.iter_mut().for_each(|f| *f = 0.0);
+            s.work_acc.iter_mut().for_each(|w| *w = [0.0; 3]);
         }
         // a generator move is applied at the next rebuild; it forces one at once, or (with
         // `balance_defer`) once it has waited that many steps
@@ -993,5 +1013,73 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             }
         }
         Ok(cmd)
+    }
+}
+
+/// Each cell's load over a window: `L = t / t_total` from its summed compute, exchange and
+/// total seconds (`t` = compute, or compute + exchange for [`BalanceLoad::Busy`]; 0 for a
+/// cell that reported no time), or for [`BalanceLoad::Pairs`] its work
+/// `own pairs + w_h halo pairs + w_n particles` over the cells' mean work.
+fn window_loads(
+    kind: BalanceLoad,
+    weights: [f64; 2],
+    compute: &[f64],
+    exchange: &[f64],
+    total: &[f64],
+    work: &[[f64; 3]],
+) -> Vec<f64> {
+    if kind == BalanceLoad::Pairs {
+        let w: Vec<f64> = work
+            .iter()
+            .map(|[own, halo, n]| own + weights[0] * halo + weights[1] * n)
+            .collect();
+        let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+        return w.iter().map(|&x| if mean > 0.0 { x / mean } else { 0.0 }).collect();
+    }
+    compute
+        .iter()
+        .zip(exchange)
+        .zip(total)
+        .map(|((&c, &e), &t)| {
+            let busy = match kind {
+                BalanceLoad::Busy => c + e,
+                _ => c,
+            };
+            if t > 0.0 { busy / t } else { 0.0 }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two cells with the same compute, one with three times the other's exchange: balanced
+    /// on compute they look equal; on busy time the one with more exchange is the heavier,
+    /// by exactly its extra exchange.
+    #[test]
+    fn the_busy_load_counts_the_exchange_and_the_compute_load_does_not() {
+        let (compute, exchange, total) = ([0.8, 0.8, 0.0], [0.05, 0.15, 0.0], [1.0, 1.0, 0.0]);
+        let work = [[0.0; 3]; 3];
+        let c = window_loads(BalanceLoad::Compute, [1.0, 1.0], &compute, &exchange, &total, &work);
+        let b = window_loads(BalanceLoad::Busy, [1.0, 1.0], &compute, &exchange, &total, &work);
+        assert_eq!(c, vec![0.8, 0.8, 0.0]);
+        assert!((b[0] - 0.85).abs() < 1e-15 && (b[1] - 0.95).abs() < 1e-15, "{b:?}");
+        // a cell that reported no time (empty, or not yet stepped) has no load
+        assert_eq!(b[2], 0.0);
+    }
+
+    /// The pairs load weighs halo pairs and particles against own pairs, ignores the
+    /// timings, and is relative to the cells' mean; an empty cell has none.
+    #[test]
+    fn the_pairs_load_counts_weighted_work_not_time() {
+        let work = [[100.0, 20.0, 10.0], [60.0, 40.0, 30.0], [0.0; 3]];
+        // timings that say the opposite are not read
+        let (compute, exchange, total) = ([0.1, 0.9, 0.5], [0.0; 3], [1.0; 3]);
+        let l = window_loads(BalanceLoad::Pairs, [0.5, 2.0], &compute, &exchange, &total, &work);
+        // 100 + 10 + 20 = 130 and 60 + 20 + 60 = 140, mean (130 + 140 + 0) / 3 = 90
+        for (got, want) in l.iter().zip([130.0 / 90.0, 140.0 / 90.0, 0.0]) {
+            assert!((got - want).abs() < 1e-15, "{l:?}");
+        }
     }
 }

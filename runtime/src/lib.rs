@@ -51,7 +51,9 @@ use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
-pub use config::{BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, Mode, Placement, ReplaceWeight};
+pub use config::{
+    BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, Mode, Placement, ReplaceWeight,
+};
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 
@@ -61,8 +63,9 @@ use crate::message::{Message, ParticleBatch, TraceEvent};
 use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receiver, Transport};
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
-/// particle and halo columns travel as byte strings, [`csph_physics::columns`]).
-pub const PROTOCOL_VERSION: u32 = 7;
+/// particle and halo columns travel as byte strings, [`csph_physics::columns`]; 8: the
+/// coordinator state keeps the window's exchange times, for the `busy` load).
+pub const PROTOCOL_VERSION: u32 = 8;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]

@@ -372,6 +372,10 @@ pub struct StepReport<const D: usize> {
     pub wait_s: f64,
     /// Seconds packing/unpacking/sending messages.
     pub exchange_s: f64,
+    /// Pairs in the cell's own pair list after the step (each evaluated once per pass).
+    pub own_pairs: u64,
+    /// Pairs between its particles and its halos after the step.
+    pub halo_pairs: u64,
     /// Wall seconds of the whole step (from receiving the command to reporting).
     pub total_s: f64,
     /// Seconds between the coordinator sending the command and the cell receiving it.

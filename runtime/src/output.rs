@@ -142,6 +142,21 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
     s
 }
 
+/// `work.csv`: one row per balancing step and cell, with the cell's sums over the window:
+/// compute and exchange seconds, own pairs, halo pairs and particles (summed over the steps).
+/// What a cost model of the pair passes is fitted to (BENCHMARKS.md, issue 3, session 17).
+pub fn work_csv(rows: &[LoadRow]) -> String {
+    let mut s = String::from("step,cell,compute_s,exchange_s,own_pairs,halo_pairs,particles\n");
+    for r in rows {
+        for (c, w) in r.work.iter().enumerate() {
+            let ex = r.exchange_s.get(c).copied().unwrap_or(0.0);
+            let cs = r.compute_s.get(c).copied().unwrap_or(0.0);
+            s.push_str(&format!("{},{c},{cs:e},{ex:e},{},{},{}\n", r.step, w[0], w[1], w[2]));
+        }
+    }
+    s
+}
+
 /// Merges cell frames (in cell order) into one frame ordered by id.
 pub fn merge<const D: usize>(frames: Vec<Frame<D>>, domain: &Domain<D>) -> MergedFrame<D> {
     let time = frames.first().map(|f| f.time).unwrap_or(0.0);

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::sync::mpsc;
 
-use crate::emulate::{Clocks, thread_cpu_s};
+use crate::emulate::Clocks;
 use crate::message::Message;
 
 /// A message with its routing data.
@@ -273,8 +273,8 @@ pub fn decode_from_network<const D: usize>(bytes: &[u8]) -> Result<Message<D>, T
 }
 
 /// What serialising one message between ranks cost: the message as decoded, its bytes on
-/// the network (with the 8-byte header) and the thread CPU seconds of encoding (with
-/// dropping the original, as the MPI sender does) and of decoding.
+/// the network (with the 8-byte header) and the seconds of encoding (with dropping the
+/// original, as the MPI sender does) and of decoding (with freeing the buffer).
 pub struct Serialised<const D: usize> {
     /// The decoded copy (what the receiver gets, as over MPI).
     pub msg: Message<D>,
@@ -286,28 +286,30 @@ pub struct Serialised<const D: usize> {
     pub decode_s: f64,
 }
 
-/// Encodes `msg` as the MPI transport does and decodes it again, timing both with the
-/// calling thread's CPU clock.
+/// Encodes `msg` as the MPI transport does and decodes it again, timing both on the
+/// monotonic clock. A message takes microseconds to serialise, so the thread being preempted
+/// within one is rare; the thread CPU clock would cost a system call of about 1 µs per
+/// reading (measured on these machines: 1.0 µs against 27 ns), as much as encoding a small
+/// message, and three readings per message were a visible part of the emulated exchange.
 pub fn serialise_round_trip<const D: usize>(
     from: usize,
     to: usize,
     msg: Message<D>,
 ) -> Result<Serialised<D>, TransportError> {
-    let t0 = thread_cpu_s();
+    let t0 = Instant::now();
     let bytes = encode_for_network(from, to, &msg)?;
     drop(msg);
-    let t1 = thread_cpu_s();
+    let t1 = Instant::now();
     let msg = decode_from_network(&bytes)?;
-    let t2 = thread_cpu_s();
     let n = bytes.len();
     // the receiver frees the buffer after decoding it (the progress thread does)
     drop(bytes);
-    let t3 = thread_cpu_s();
+    let t2 = Instant::now();
     Ok(Serialised {
         msg,
         bytes: n,
-        encode_s: t1 - t0,
-        decode_s: (t2 - t1) + (t3 - t2),
+        encode_s: (t1 - t0).as_secs_f64(),
+        decode_s: (t2 - t1).as_secs_f64(),
     })
 }
 
@@ -337,7 +339,10 @@ impl<const D: usize> EmulatedTransport<D> {
     /// on the receiving rank; within a rank nothing (the CPU time of sizing a message for the
     /// coordinator's collective cost is not the sender's).
     fn charge_serialised(&self, from: usize, to: usize, msg: Message<D>) -> Result<(Message<D>, f64), TransportError> {
-        let cpu0 = thread_cpu_s();
+        // the sender's thread spends this call on the emulator's books and on serialising,
+        // which is charged explicitly below: excluded from its next charge (timed on the
+        // monotonic clock, as `serialise_round_trip` is)
+        let t0 = Instant::now();
         let coordinator = self.senders.len().saturating_sub(2);
         let out = if self.clocks.charges_serialisation(from, to) {
             let s = serialise_round_trip(from, to, msg)?;
@@ -351,7 +356,7 @@ impl<const D: usize> EmulatedTransport<D> {
             let arrival = self.clocks.charge_send(from, to, bytes);
             (msg, arrival)
         };
-        self.clocks.exclude_cpu(from, thread_cpu_s() - cpu0);
+        self.clocks.exclude_cpu(from, t0.elapsed().as_secs_f64());
         Ok(out)
     }
 }
@@ -406,6 +411,7 @@ impl<const D: usize> Transport<D> for EmulatedTransport<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::emulate::thread_cpu_s;
     use crate::emulate::{ActorClock, NetworkModel};
 
     /// A message of about `k` × 40 bytes.

@@ -64,7 +64,7 @@ pub struct Scene {
 /// `[decomposition]`: the Voronoi decomposition of the parallel runtime. Every key is
 /// optional; a CLI flag of the same name (`--cells`, `--threads`, `--decomposition` for
 /// `mode`, `--sigma`, `--balance-every`, `--balance-trigger`, `--balance-gain`, `--balance-method`,
-/// `--balance-momentum`, `--placement`,
+/// `--balance-load`, `--balance-weights`, `--balance-momentum`, `--placement`,
 /// `--checkpoint-every`, `--trace-steps`, `--replace`, `--replace-by`) overrides it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -87,6 +87,11 @@ pub struct DecompositionSpec {
     /// How the balancer moves generators: `extent` (the default) or `nearest` (the
     /// one-step method capped at a quarter of the nearest-generator distance).
     pub balance_method: Option<csph_runtime::BalanceMethod>,
+    /// What the balancer counts as a cell's load: `compute` (the default) or `busy`
+    /// (compute + exchange).
+    pub balance_load: Option<csph_runtime::BalanceLoad>,
+    /// Weights `[halo pair, particle]` against an own pair of the `pairs` load (>= 0).
+    pub balance_weights: Option<[f64; 2]>,
     /// Second-order diffusion weight β of the `extent` method, in [1, 2) (1: first order).
     pub balance_momentum: Option<f64>,
     /// Steps a generator move may wait for the next rebuild the skin test asks for (0: at
@@ -480,6 +485,14 @@ fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), Scen
         return Err(c.fail(
             "decomposition.balance_momentum",
             format!("must be in [1, 2) (1 = first-order diffusion), got {b}"),
+        ));
+    }
+    if let Some(w) = d.balance_weights
+        && w.iter().any(|x| !(x.is_finite() && *x >= 0.0))
+    {
+        return Err(c.fail(
+            "decomposition.balance_weights",
+            format!("the weights of a halo pair and a particle must be finite and >= 0, got {w:?}"),
         ));
     }
     if let Some(p) = &d.placement {
