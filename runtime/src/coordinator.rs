@@ -1028,26 +1028,24 @@ fn window_loads(
     total: &[f64],
     work: &[[f64; 3]],
 ) -> Vec<f64> {
-    if kind == BalanceLoad::Pairs {
-        let w: Vec<f64> = work
+    let busy_share = |busy: f64, t: f64| if t > 0.0 { busy / t } else { 0.0 };
+    match kind {
+        BalanceLoad::Pairs => {
+            let w: Vec<f64> = work
+                .iter()
+                .map(|[own, halo, n]| own + weights[0] * halo + weights[1] * n)
+                .collect();
+            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+            w.iter().map(|&x| if mean > 0.0 { x / mean } else { 0.0 }).collect()
+        }
+        BalanceLoad::Busy => compute
             .iter()
-            .map(|[own, halo, n]| own + weights[0] * halo + weights[1] * n)
-            .collect();
-        let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
-        return w.iter().map(|&x| if mean > 0.0 { x / mean } else { 0.0 }).collect();
+            .zip(exchange)
+            .zip(total)
+            .map(|((&c, &e), &t)| busy_share(c + e, t))
+            .collect(),
+        BalanceLoad::Compute => compute.iter().zip(total).map(|(&c, &t)| busy_share(c, t)).collect(),
     }
-    compute
-        .iter()
-        .zip(exchange)
-        .zip(total)
-        .map(|((&c, &e), &t)| {
-            let busy = match kind {
-                BalanceLoad::Busy => c + e,
-                _ => c,
-            };
-            if t > 0.0 { busy / t } else { 0.0 }
-        })
-        .collect()
 }
 
 #[cfg(test)]

@@ -473,8 +473,9 @@ p = 0.1
             }
             let l = load_scene(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
             // the load-balancing benchmark scenes have no closed-form solution, and the solid
-            // scenes without one are checked by tests/solid_validation.rs against acoustic
-            // estimates or published records; every other scene must declare its reference
+            // scenes without one are checked by tests/integration/solid_validation.rs against
+            // acoustic estimates or published records; every other scene must declare its
+            // reference
             let benchmark_only = [
                 "balance_static.toml",
                 "jet_groove.toml",

@@ -2,8 +2,7 @@
 //! plate impact against its exact solution, its convergence, what the kernel-gradient
 //! correction buys, and clear errors for impossible material parameters.
 
-mod common;
-use common::run_bundled as run;
+use crate::common::run_bundled as run;
 use csph::run::{RunOptions, run_loaded};
 use csph::scene::load_scene;
 use std::path::{Path, PathBuf};

@@ -7,8 +7,7 @@
 //! contact gives h^(1/2) at first order, a captured shock h^1), so the orders asserted are
 //! well below 1 but far from 0 — a scheme that stops converging fails.
 
-mod common;
-use common::run_bundled as run;
+use crate::common::run_bundled as run;
 use csph::run::RunOutcome;
 
 fn l1_rho(o: &RunOutcome) -> f64 {

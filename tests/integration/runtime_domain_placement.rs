@@ -29,7 +29,7 @@ fn scene_with(extra: &[&str]) -> csph::scene::LoadedScene {
 }
 
 /// Largest relative difference in ρ, in e against the largest e and in |v| against the
-/// largest speed. (tests/runtime_invariance.rs compares e particle by particle; here the
+/// largest speed. (tests/integration/runtime_invariance.rs compares e particle by particle; here the
 /// cold tin ahead of the shock has e ~ 1e-21 J/kg, round-off of a zero, whose relative
 /// differences mean nothing: with the `grid` placement too they reach 1e-5.)
 fn max_diff(a: &Snapshot, b: &Snapshot) -> f64 {
@@ -79,7 +79,7 @@ fn domain_generators(loaded: &csph::scene::LoadedScene) -> (Vec<Vector<2>>, Vec<
 }
 
 /// A run on `cells` cells and 2 threads, checked against the single-cell
-/// driver's final state to the tolerance of tests/runtime_invariance.rs (differences there
+/// driver's final state to the tolerance of tests/integration/runtime_invariance.rs (differences there
 /// are ~1e-14).
 fn run_checked(
     loaded: &csph::scene::LoadedScene,

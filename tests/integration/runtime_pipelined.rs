@@ -128,7 +128,7 @@ fn a_redone_step_leaves_the_single_cell_state() {
     assert_eq!(summary_u64(&plain, "redos"), 0);
     assert_eq!(summary_u64(&redone, "redos"), 1);
     assert_eq!(summary_u64(&redone, "steps"), summary_u64(&single, "steps"));
-    // the decomposition-invariance tolerance of tests/runtime_invariance.rs (round-off from
+    // the decomposition-invariance tolerance of tests/integration/runtime_invariance.rs (round-off from
     // another summation order grows to ~1e-14 here)
     for (what, out) in [("4 cells", &plain), ("4 cells with a redo", &redone)] {
         let d = max_diff(&single.join("final.csv"), &out.join("final.csv"));

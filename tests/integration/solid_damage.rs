@@ -2,8 +2,7 @@
 //! homogeneous path; JC damage declared in a scene; and a coarse Taylor bar (Wilkins–Guinan
 //! copper, bilinear J2) against the published simulations of the same problem.
 
-mod common;
-use common::run_bundled as run_scene;
+use crate::common::run_bundled as run_scene;
 use csph::scene::load_scene;
 use csph_physics::damage::{DamageModel, DamageSpec, JohnsonCookDamage};
 use csph_physics::solid::{SolidMaterial, kick, kick_drift};
