@@ -3,8 +3,9 @@
 //!
 //! One binary instead of one per file: every file drives the whole stack (scene, physics,
 //! runtime), whose code is generic over the dimension, and an optimised test crate compiles
-//! its own copy of every generic function it reaches. As ten binaries the stack was compiled
-//! and linked ten times (about 550 MB each with full debug info); as one, once.
+//! its own copy of every generic function it reaches (about 550 MB per binary with full
+//! debug info). Measured on a fresh clone, CI took as long after the merge as before
+//! (1358 s against 1318 s), so those copies were not where CI's time goes.
 //!
 //! `tests/runtime_overlap.rs` stays a binary of its own: it measures wall-clock overlap
 //! with both cores and must not share them with the other tests. `tests/mpi_ranks.rs` is
