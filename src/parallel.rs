@@ -303,7 +303,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
             .with_solids(m.solids.clone())?
             .with_artificial_stress(m.art_eps, m.art_dp)?
             .with_hourglass_stiffness(m.hourglass)?
-            .with_stretch_h(m.stretch_h_cap)?;
+            .with_stretch_h(m.stretch_h_cap, m.stretch_anisotropic)?;
         Ok(Box::new(st))
     };
     simulate_boxed::<D>(ctx, S::NEEDS_GRADIENTS, &make)
@@ -320,6 +320,7 @@ struct CellModels<'a, const D: usize> {
     art_dp: f64,
     hourglass: f64,
     stretch_h_cap: f64,
+    stretch_anisotropic: bool,
 }
 
 /// A cell stepper factory for the scene's model set.
@@ -345,6 +346,12 @@ fn simulate_boxed<const D: usize>(
     } = prepare::<D>(ctx.loaded, &init, &ctx.eos, grads)?;
     let hourglass = scene.method.hourglass_stiffness;
     let stretch_h_cap = scene.method.stretch_h_cap;
+    let stretch_anisotropic = scene.method.stretch_kernel == crate::scene::schema::StretchKernel::Anisotropic;
+    let h0 = if stretch_anisotropic {
+        parts.h.clone()
+    } else {
+        Vec::new()
+    };
     if (hourglass > 0.0 || stretch_h_cap > 1.0)
         && let Some(sf) = parts.solid.as_mut()
     {
@@ -353,7 +360,7 @@ fn simulate_boxed<const D: usize>(
         // driver's initialise does
         sf.enable_reference(&parts.x);
         if stretch_h_cap > 1.0 {
-            sf.enable_stretch();
+            sf.enable_stretch(stretch_anisotropic, &h0);
         }
     }
     let n_particles = parts.len();
@@ -417,6 +424,7 @@ fn simulate_boxed<const D: usize>(
         art_dp,
         hourglass,
         stretch_h_cap,
+        stretch_anisotropic,
     };
     let res =
         csph_runtime::run_distributed_boxed(&spec, start, &|| make(&models), grads, sink, &distribution, fingerprint)

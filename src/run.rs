@@ -338,7 +338,12 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         .with_solids(solids)
         .and_then(|st| st.with_artificial_stress(scene.method.artificial_stress, scene.lattice.spacing))
         .and_then(|st| st.with_hourglass_stiffness(scene.method.hourglass_stiffness))
-        .and_then(|st| st.with_stretch_h(scene.method.stretch_h_cap))
+        .and_then(|st| {
+            st.with_stretch_h(
+                scene.method.stretch_h_cap,
+                scene.method.stretch_kernel == scene::schema::StretchKernel::Anisotropic,
+            )
+        })
         .map_err(|e| anyhow!("{origin}: {e}"))?;
     stepper
         .initialise(&mut parts)

@@ -64,6 +64,11 @@ pub struct Halo<const D: usize> {
     /// Deformation gradients of the hourglass control (from the sender's pre-pass, like the
     /// gradients; hourglass scenes only).
     pub f_def: Vec<Option<crate::Matrix<D>>>,
+    /// Kernel tensors of the anisotropic stretch-following kernel (scenes with
+    /// `method.stretch_kernel = "anisotropic"` only; empty otherwise), sent with `h`.
+    #[serde(default)]
+    #[serde(with = "crate::columns")]
+    pub kernel_h: Vec<crate::Matrix<D>>,
 }
 
 impl<const D: usize> Halo<D> {
@@ -96,6 +101,7 @@ impl<const D: usize> Halo<D> {
         self.failed.clear();
         self.x_ref.clear();
         self.f_def.clear();
+        self.kernel_h.clear();
     }
 
     /// Appends a copy of particle `i` of `from`, displaced by `shift` (zero except for periodic images).
@@ -123,6 +129,9 @@ impl<const D: usize> Halo<D> {
             if sf.x_ref.len() == from.len() {
                 self.x_ref.push(sf.x_ref[i] + shift);
             }
+            if let Some(k) = sf.kernel_tensors() {
+                self.kernel_h.push(k[i]);
+            }
         }
     }
 
@@ -137,6 +146,9 @@ impl<const D: usize> Halo<D> {
         if let Some(sf) = from.solid.as_ref() {
             self.s[k] = crate::strength::in_plane_block::<D>(&sf.s[i]);
             self.failed[k] = sf.failed[i];
+            if let (Some(t), Some(slot)) = (sf.kernel_tensors(), self.kernel_h.get_mut(k)) {
+                *slot = t[i];
+            }
         }
     }
 

@@ -312,9 +312,12 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// alone does not follow an isochoric stretch: the hoop-stretched rim of a Taylor bar's
     /// foot keeps its density while its hoop neighbours move out towards the support, where
     /// the pair force falls with the separation and the rim opens radial cracks (BENCHMARKS,
-    /// "Taylor bar"). Call after [`Self::with_solids`]; periodic domains are refused, as for
-    /// the hourglass control.
-    pub fn with_stretch_h(mut self, cap: f64) -> Result<Self, PhysicsError> {
+    /// "Taylor bar"). With `anisotropic`, the kernel is instead the ellipsoid
+    /// `η (m/ρ)^{1/D} Σ_k min(cap, max(1, ν_k)) n_k n_kᵀ` of the particle's isochoric principal
+    /// stretches ν_k (directions n_k): it widens only along the stretched directions, and `h`
+    /// is its largest semi-axis factor (the same value as the spherical option's). Call after
+    /// [`Self::with_solids`]; periodic domains are refused, as for the hourglass control.
+    pub fn with_stretch_h(mut self, cap: f64, anisotropic: bool) -> Result<Self, PhysicsError> {
         if !(cap.is_finite() && cap >= 1.0) {
             return Err(PhysicsError::Config(format!(
                 "the stretch-following smoothing length needs a cap >= 1, got {cap}"
@@ -331,6 +334,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         }
         self.fill_young_moduli();
         self.mats.stretch_h_cap = cap;
+        self.mats.stretch_anisotropic = anisotropic;
         Ok(self)
     }
 
@@ -378,7 +382,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         {
             sf.enable_reference(&p.x);
             if self.mats.stretch_h_cap > 1.0 {
-                sf.enable_stretch();
+                sf.enable_stretch(self.mats.stretch_anisotropic, &p.h);
             }
         }
         self.need_rebuild = true;
@@ -493,13 +497,17 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 p.p[i] = st.p.max(p_floor);
             }
             let vol = p.m[i] / rho;
-            p.h[i] = eta
-                * stretch_of(p, i)
-                * match D {
-                    1 => vol,
-                    2 => vol.sqrt(),
-                    _ => vol.cbrt(),
-                };
+            let size = match D {
+                1 => vol,
+                2 => vol.sqrt(),
+                _ => vol.cbrt(),
+            };
+            p.h[i] = eta * stretch_of(p, i) * size;
+            if let Some(sf) = p.solid.as_mut()
+                && let Some(t) = sf.stretch_tensor.get(i)
+            {
+                sf.kernel_h[i] = t * (eta * size);
+            }
         }
         Ok(())
     }
@@ -826,8 +834,10 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     pub fn max_dt(&self, p: &Particles<D>) -> (f64, usize) {
         let cfl = self.config.cfl;
         let mut best = (f64::INFINITY, 0);
+        // the anisotropic kernel's shortest axis is at least the density-sized h
+        let aniso = self.mats.stretch_anisotropic;
         for i in 0..p.len() {
-            let h = p.h[i];
+            let h = if aniso { p.h[i] / stretch_of(p, i) } else { p.h[i] };
             let speed = p.vsig[i].max(p.c[i]);
             let mut dt = if speed > 0.0 { h / speed } else { f64::INFINITY };
             let a = p.dvdt[i].norm();

@@ -48,6 +48,19 @@ pub struct SolidFields<const D: usize> {
     #[serde(default)]
     #[serde(with = "crate::columns")]
     pub stretch: Vec<f64>,
+    /// Clamped stretch tensors `Σ_k min(cap, max(1, ν_k)) n_k n_kᵀ` of the anisotropic
+    /// stretch-following kernel (`method.stretch_kernel = "anisotropic"`; empty otherwise):
+    /// `ν_k` the isochoric principal stretches, `n_k` their directions in the current
+    /// configuration. Set with `stretch`, read by the next state update; checkpointed.
+    #[serde(default)]
+    #[serde(with = "crate::columns")]
+    pub stretch_tensor: Vec<Matrix<D>>,
+    /// Kernel tensors `H = η (m/ρ)^{1/D} · stretch tensor` in effect (anisotropic kernel only):
+    /// set by each state update together with `h` (whose value is H's largest eigenvalue),
+    /// read by the pair loops, sent with the halo.
+    #[serde(default)]
+    #[serde(with = "crate::columns")]
+    pub kernel_h: Vec<Matrix<D>>,
     /// Deformation gradients of the hourglass control, from the pre-pass of the current step
     /// (`None` where the bonded reference neighbourhood does not span D dimensions). Scratch:
     /// recomputed every step, not checkpointed.
@@ -85,6 +98,11 @@ impl<const D: usize> SolidFields<D> {
         if !self.stretch.is_empty() {
             self.stretch.push(1.0);
         }
+        if !self.stretch_tensor.is_empty() {
+            self.stretch_tensor.push(Matrix::identity());
+            // a placeholder: the next state update sets it from h
+            self.kernel_h.push(Matrix::identity());
+        }
     }
 
     /// Appends a copy of entry `i` of `other`.
@@ -105,6 +123,12 @@ impl<const D: usize> SolidFields<D> {
             && self.stretch.len() + 1 == self.s.len()
         {
             self.stretch.push(*s);
+        }
+        if let (Some(t), Some(k)) = (other.stretch_tensor.get(i), other.kernel_h.get(i))
+            && self.stretch_tensor.len() + 1 == self.s.len()
+        {
+            self.stretch_tensor.push(*t);
+            self.kernel_h.push(*k);
         }
     }
 
@@ -133,6 +157,15 @@ impl<const D: usize> SolidFields<D> {
                 self.stretch.push(*s);
             }
         }
+        if let (Some(t), Some(kh)) = (other.stretch_tensor.get(i), other.kernel_h.get(i)) {
+            if k < self.stretch_tensor.len() {
+                self.stretch_tensor[k] = *t;
+                self.kernel_h[k] = *kh;
+            } else if self.stretch_tensor.len() == k {
+                self.stretch_tensor.push(*t);
+                self.kernel_h.push(*kh);
+            }
+        }
     }
 
     /// Records `x` as the reference positions (the stiffness hourglass control measures the
@@ -143,11 +176,23 @@ impl<const D: usize> SolidFields<D> {
         }
     }
 
-    /// Starts the smoothing length's stretch factors at 1, unless they are there already.
-    pub fn enable_stretch(&mut self) {
+    /// Starts the smoothing length's stretch factors at 1, unless they are there already;
+    /// with `anisotropic`, also the stretch tensors at the identity and the kernel tensors at
+    /// `h I` (`h` the store's smoothing lengths).
+    pub fn enable_stretch(&mut self, anisotropic: bool, h: &[f64]) {
         if self.stretch.len() != self.s.len() {
             self.stretch = vec![1.0; self.s.len()];
         }
+        if anisotropic && self.stretch_tensor.len() != self.s.len() {
+            self.stretch_tensor = vec![Matrix::identity(); self.s.len()];
+            self.kernel_h = h.iter().map(|&h| Matrix::identity() * h).collect();
+        }
+    }
+
+    /// The kernel tensors in effect, when the store carries them for every particle.
+    #[inline]
+    pub fn kernel_tensors(&self) -> Option<&[Matrix<D>]> {
+        (!self.kernel_h.is_empty() && self.kernel_h.len() == self.s.len()).then_some(&self.kernel_h[..])
     }
 
     /// Particle `i`'s stretch factor of the smoothing length (1 when the store has none).
@@ -188,6 +233,8 @@ impl<const D: usize> SolidFields<D> {
         op.col(&mut self.lv);
         for_nonempty(&mut self.x_ref, op);
         for_nonempty(&mut self.stretch, op);
+        for_nonempty(&mut self.stretch_tensor, op);
+        for_nonempty(&mut self.kernel_h, op);
         for_nonempty(&mut self.f_def, op);
         for_nonempty(&mut self.hg_sums, op);
     }

@@ -808,6 +808,9 @@ where
                         .map(|&i| csph_physics::strength::in_plane_block::<D>(&sf.s[i as usize]))
                         .collect();
                     st.failed = idx.iter().map(|&i| sf.failed[i as usize]).collect();
+                    if let Some(k) = sf.kernel_tensors() {
+                        st.kernel_h = idx.iter().map(|&i| k[i as usize]).collect();
+                    }
                 }
                 let msg = Message::HaloState {
                     step: tag,
@@ -1029,6 +1032,9 @@ where
                     (h.x, h.v, h.rho, h.p, h.c, h.h) = (state.x, state.v, state.rho, state.p, state.c, state.h);
                     if !state.s.is_empty() {
                         (h.s, h.failed) = (state.s, state.failed);
+                    }
+                    if !state.kernel_h.is_empty() {
+                        h.kernel_h = state.kernel_h;
                     }
                 }
                 _ => {}

@@ -239,6 +239,10 @@ pub struct HaloState<const D: usize> {
     /// Failed flags (solid scenes).
     #[serde(default)]
     pub failed: Vec<bool>,
+    /// Kernel tensors (the anisotropic stretch-following kernel only; empty otherwise).
+    #[serde(default)]
+    #[serde(with = "csph_physics::columns")]
+    pub kernel_h: Vec<Matrix<D>>,
 }
 
 /// Gradients of halo particles (second-order CSPH), in halo order.

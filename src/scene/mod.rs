@@ -331,6 +331,9 @@ p = 0.1
             e.to_string().ends_with("must be finite and >= 1 (1 = off), got 0.5"),
             "{e}"
         );
+        let e = err_of(&SOD.replace("cfl = 0.3", "cfl = 0.3\nstretch_kernel = \"anisotropic\""));
+        assert_at(&e, ErrorKind::Invalid, 8, "method.stretch_kernel");
+        assert!(e.to_string().contains("needs method.stretch_h_cap > 1"), "{e}");
         let e = err_of(&SOD.replace("t_end = 0.2", "t_end = 0.0"));
         assert_at(&e, ErrorKind::Invalid, 3, "t_end");
         let e = err_of(&SOD.replace("spacing = 0.01", "spacing = -0.01"));

@@ -207,6 +207,18 @@ pub enum RiemannKind {
     Hllc,
 }
 
+/// Shape of the stretch-following kernel (`method.stretch_kernel`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StretchKernel {
+    /// A sphere of radius `h = η (m/ρ)^{1/D} · s`, s the largest isochoric stretch (capped).
+    #[default]
+    Spherical,
+    /// An ellipsoid with semi-axis factors `min(cap, max(1, ν_k))` along the principal
+    /// stretch directions: wider only where the body is stretched.
+    Anisotropic,
+}
+
 /// `[method]`: the numerical method. Keys that only one scheme uses (`riemann`, `order`,
 /// `limiter` for csph; `av_alpha`, `av_beta` for sph) are an error when written with the
 /// other scheme; their defaults are always filled in here, and `used.toml` lists only the
@@ -267,6 +279,12 @@ pub struct Method {
     /// periodic axes.
     #[serde(default = "default_stretch_h_cap")]
     pub stretch_h_cap: f64,
+    /// Shape of that kernel: `"spherical"` (default) or `"anisotropic"`, an ellipsoid that
+    /// widens only along the stretched directions (by their isochoric stretch, up to the cap)
+    /// and keeps the density-sized axis along the others, so the squeezed axis of a Taylor
+    /// foot keeps its resolution. Needs `stretch_h_cap > 1`.
+    #[serde(default)]
+    pub stretch_kernel: StretchKernel,
     /// Take each step's size from the previous step's predicted state (after its drift, with
     /// the rates of the force pass before) instead of from its end state; default false.
     /// The decomposed runtime then overlaps the global time-step reduction with the force
@@ -334,6 +352,7 @@ impl Default for Method {
             artificial_stress: 0.0,
             hourglass_stiffness: 0.0,
             stretch_h_cap: default_stretch_h_cap(),
+            stretch_kernel: StretchKernel::Spherical,
             pipelined_dt: false,
             skin_frame: SkinFrame::Moving,
         }
@@ -1430,6 +1449,12 @@ impl Scene {
             return Err(c.fail(
                 "method.stretch_h_cap",
                 format!("must be finite and >= 1 (1 = off), got {}", m.stretch_h_cap),
+            ));
+        }
+        if m.stretch_kernel == StretchKernel::Anisotropic && m.stretch_h_cap <= 1.0 {
+            return Err(c.fail(
+                "method.stretch_kernel",
+                "\"anisotropic\" needs method.stretch_h_cap > 1 (the kernel's largest stretch factor)".to_string(),
             ));
         }
         c.non_negative("method.av_beta", m.av_beta)

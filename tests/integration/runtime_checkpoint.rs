@@ -69,6 +69,26 @@ fn resumed_run_with_late_rebuilds_equals_uninterrupted_run() {
     );
 }
 
+/// A solid scene with the anisotropic stretch-following kernel: the stress, the plastic
+/// strain and the kernel's stretch tensors (pending and in effect) are in the checkpoint, so
+/// the resumed Taylor bar (6 across, through the impact) continues bitwise.
+#[test]
+fn resumed_taylor_bar_with_the_anisotropic_kernel_equals_uninterrupted_run() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs/taylor_bilinear.toml");
+    let set: Vec<String> = [
+        "lattice.spacing=1.0667e-3",
+        "t_end=1.0e-5",
+        "output.snapshot_every=0",
+        "method.stretch_h_cap=2.5",
+        "method.stretch_kernel=anisotropic",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let loaded = load_scene(&path, &set).expect("scene");
+    resumes_exactly(&loaded, "resume-aniso", LateRebuild::Off);
+}
+
 fn resumes_exactly(loaded: &LoadedScene, name: &str, late_rebuild: LateRebuild) {
     // flow mode: generators move (deterministically) and particles migrate
     let cfg = DecompositionConfig {

@@ -252,6 +252,26 @@ fn stretch_following_smoothing_length_is_decomposition_invariant() {
     );
 }
 
+/// The anisotropic stretch-following kernel (`method.stretch_kernel = "anisotropic"`): the
+/// kernel tensors travel with the halo state and the stretch tensors with migrants, so the
+/// decomposed Taylor bar keeps the single-cell driver's state; the ellipsoids are in force
+/// (the state is not the spherical kernel's).
+#[test]
+fn anisotropic_stretch_kernel_is_decomposition_invariant() {
+    let set = [
+        "lattice.spacing=1.0667e-3",
+        "t_end=1.5e-5",
+        "method.stretch_h_cap=2.5",
+        "method.stretch_kernel=anisotropic",
+    ];
+    check("taylor_bilinear.toml", &set, &[1, 4]);
+    let d = max_diff(
+        &single_cell("taylor_bilinear.toml", &set),
+        &single_cell("taylor_bilinear.toml", &set[..3]),
+    );
+    assert!(d > 1e-6, "the anisotropic kernel changes the state by only {d:e}");
+}
+
 /// The pipelined time step (`method.pipelined_dt`: dt from the predicted state after the
 /// drift, decided while the cells compute their forces, rebuilds from a look-ahead checked
 /// after the next drift) keeps the invariance against the single-cell driver, which follows

@@ -65,6 +65,10 @@ pub struct MaterialTable {
     /// J^{1/D}))` from the largest principal stretch λ_max and the volume ratio J of its
     /// deformation gradient (see `solid.rs`).
     pub stretch_h_cap: f64,
+    /// Whether the stretch-following kernel is anisotropic (an ellipsoid with the principal
+    /// axes `η (m/ρ)^{1/D} · min(cap, max(1, ν_k))`, ν_k the isochoric principal stretches)
+    /// instead of a sphere of the largest of them (see `solid.rs`).
+    pub stretch_anisotropic: bool,
 }
 
 impl MaterialTable {
@@ -81,6 +85,7 @@ impl MaterialTable {
             hourglass_stiffness: 0.0,
             hourglass_modulus: vec![0.0; eos.len()],
             stretch_h_cap: 1.0,
+            stretch_anisotropic: false,
         }
     }
 
@@ -241,6 +246,58 @@ fn pair_geometry<const D: usize, K: Kernel>(
     Some((dx, r, inv_r, dx * (kernel.dw::<D>(r, h_ij) * inv_r), h_ij))
 }
 
+/// [`pair_geometry`] for an anisotropic kernel: the pair's kernel tensor is the mean
+/// `H_ij = ½(H_i + H_j)` of the two particles' (symmetric, positive definite, largest
+/// eigenvalue their `h`), and with `G = H_ij⁻¹`, `η = G x_ij`, `q = |η|` the kernel is
+/// `W_ij = det G · w(q)` and its gradient `∇_i W_ij = det G · w'(q) · Gᵀ η / q` (w the kernel
+/// at unit smoothing length; Owen, Villumsen, Shapiro & Martel, ApJS 116 (1998) 155). For
+/// `H = h I` this is the spherical kernel; it stays antisymmetric in i and j. The returned
+/// `h_ij` is the mean of the largest axes, which bounds the support: `|x_ij| ≤ S h_ij`.
+#[inline(always)]
+fn pair_geometry_aniso<const D: usize, K: Kernel>(
+    kernel: &K,
+    xi: &Vector<D>,
+    xj: &Vector<D>,
+    (hi, hj): (f64, f64),
+    (ki, kj): (&Matrix<D>, &Matrix<D>),
+) -> Option<(Vector<D>, f64, f64, Vector<D>, f64)> {
+    let dx = xi - xj;
+    let r2 = dx.norm_squared();
+    let h_ij = 0.5 * (hi + hj);
+    let rc = K::SUPPORT * h_ij;
+    if r2 >= rc * rc || r2 == 0.0 {
+        return None;
+    }
+    let (det_h, g) = det_and_inverse(&((ki + kj) * 0.5));
+    if det_h.is_nan() || det_h <= 0.0 {
+        return None;
+    }
+    let eta = g * dx;
+    let q = eta.norm();
+    if q >= K::SUPPORT || q == 0.0 {
+        return None;
+    }
+    let r = r2.sqrt();
+    let grad = (g.transpose() * eta) * (kernel.dw::<D>(q, 1.0) / (q * det_h));
+    Some((dx, r, 1.0 / r, grad, h_ij))
+}
+
+/// [`pair_geometry`], or [`pair_geometry_aniso`] when both sides carry kernel tensors.
+#[inline(always)]
+fn pair_geometry_of<const D: usize, K: Kernel>(
+    kernel: &K,
+    xi: &Vector<D>,
+    xj: &Vector<D>,
+    hi: f64,
+    hj: f64,
+    tensors: (Option<&Matrix<D>>, Option<&Matrix<D>>),
+) -> Option<(Vector<D>, f64, f64, Vector<D>, f64)> {
+    match tensors {
+        (Some(a), Some(b)) => pair_geometry_aniso(kernel, xi, xj, (hi, hj), (a, b)),
+        _ => pair_geometry(kernel, xi, xj, hi, hj),
+    }
+}
+
 /// The kernel gradient a scheme uses: raw, or corrected with the pair-averaged matrices.
 #[inline(always)]
 fn scheme_gradient<const D: usize>(
@@ -355,9 +412,12 @@ pub fn prepass_own<const D: usize, K: Kernel>(
 ) {
     let mut g = parts.grad.take();
     let mut l = parts.kcorr.take();
+    let kh = parts.solid.as_ref().and_then(|sf| sf.kernel_tensors());
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
-        let Some((dx, _, _, grad_w, _)) = pair_geometry(kernel, &parts.x[i], &parts.x[j], parts.h[i], parts.h[j])
+        let tensors = (kh.map(|k| &k[i]), kh.map(|k| &k[j]));
+        let Some((dx, _, _, grad_w, _)) =
+            pair_geometry_of(kernel, &parts.x[i], &parts.x[j], parts.h[i], parts.h[j], tensors)
         else {
             continue;
         };
@@ -396,9 +456,13 @@ pub fn prepass_halo<const D: usize, K: Kernel>(
 ) {
     let mut g = parts.grad.take();
     let mut l = parts.kcorr.take();
+    let kh = parts.solid.as_ref().and_then(|sf| sf.kernel_tensors());
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
-        let Some((dx, _, _, grad_w, _)) = pair_geometry(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k]) else {
+        let tensors = (kh.map(|t| &t[i]), halo.kernel_h.get(k));
+        let Some((dx, _, _, grad_w, _)) =
+            pair_geometry_of(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k], tensors)
+        else {
             continue;
         };
         let vol_k = halo.m[k] / halo.rho[k];
@@ -521,6 +585,43 @@ mod tests {
         let (d2, inv2) = det_and_inverse(&m2);
         assert!((d2 - m2.determinant()).abs() < 1e-15);
         assert!((m2 * inv2 - Matrix::<2>::identity()).norm() < 1e-15);
+    }
+
+    #[test]
+    fn anisotropic_kernel_is_the_spherical_one_for_isotropic_tensors_and_the_gradient_of_its_value() {
+        use crate::kernel::CubicSpline;
+        let k = CubicSpline;
+        let (xi, xj) = (Vector::<3>::new(0.3, -0.2, 0.5), Vector::<3>::new(0.1, 0.4, 0.2));
+        let (hi, hj) = (0.5, 0.6);
+        let (iso_dx, iso_r, _, iso_g, iso_h) = pair_geometry(&k, &xi, &xj, hi, hj).expect("inside the support");
+        let (ti, tj) = (Matrix::<3>::identity() * hi, Matrix::<3>::identity() * hj);
+        let (dx, r, _, g, h) = pair_geometry_aniso(&k, &xi, &xj, (hi, hj), (&ti, &tj)).expect("inside");
+        assert_eq!((dx, r, h), (iso_dx, iso_r, iso_h));
+        assert!((g - iso_g).norm() < 1e-12 * iso_g.norm(), "{g} vs {iso_g}");
+        // an ellipsoid: the gradient is that of W = det G · w(|G x|), by central differences,
+        // and antisymmetric
+        let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+        let ti = rot * Matrix::<3>::from_diagonal(&Vector::<3>::new(1.4, 0.5, 0.5)) * rot.transpose();
+        let tj = rot * Matrix::<3>::from_diagonal(&Vector::<3>::new(1.2, 0.6, 0.55)) * rot.transpose();
+        let w_at = |d: &Vector<3>| {
+            let (det_h, gm) = det_and_inverse(&((ti + tj) * 0.5));
+            k.w::<3>((gm * d).norm(), 1.0) / det_h
+        };
+        let (dx, _, _, g, _) = pair_geometry_aniso(&k, &xi, &xj, (1.4, 1.2), (&ti, &tj)).expect("inside");
+        let eps = 1e-6;
+        for a in 0..3 {
+            let mut e = Vector::<3>::zeros();
+            e[a] = eps;
+            let fd = (w_at(&(dx + e)) - w_at(&(dx - e))) / (2.0 * eps);
+            assert!((fd - g[a]).abs() < 1e-6 * g.norm(), "component {a}: {fd} vs {}", g[a]);
+        }
+        let (_, _, _, g_ji, _) = pair_geometry_aniso(&k, &xj, &xi, (1.2, 1.4), (&tj, &ti)).expect("inside");
+        assert!((g + g_ji).norm() < 1e-15 * g.norm());
+        // outside the ellipsoid along its short axis, though inside the sphere of its long one
+        let short = rot * Vector::<3>::new(0.0, 1.0, 0.0);
+        let far = xj + short * 1.3;
+        assert!(pair_geometry_aniso(&k, &far, &xj, (1.4, 1.2), (&ti, &tj)).is_none());
+        assert!(pair_geometry(&k, &far, &xj, 1.4, 1.2).is_some());
     }
 
     #[test]

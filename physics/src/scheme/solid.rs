@@ -86,7 +86,7 @@
 //! and their reference positions with the full halo of a rebuild. Periodic axes are refused
 //! (a particle wrapped across the box would need its reference position wrapped with it).
 
-use super::{MaterialTable, PairScheme, PairSide, pair_geometry, scheme_gradient};
+use super::{MaterialTable, PairScheme, PairSide, pair_geometry_of, scheme_gradient};
 use crate::halo::Halo;
 use crate::kernel::Kernel;
 use crate::store::Particles;
@@ -353,9 +353,38 @@ pub(crate) fn stretch_factor<const D: usize>(f: &Matrix<D>, cap: f64) -> f64 {
     (lambda_max / j.powf(1.0 / D as f64)).clamp(1.0, cap)
 }
 
-/// Updates each solid particle's stretch factor from the deformation gradient of this step's
-/// pre-pass (particles without one keep theirs); the next [`crate::stepper::Stepper::update_state`]
-/// scales the smoothing length by it. No-op unless the store carries the factors.
+/// The clamped stretch tensor `T = Σ_k min(cap, max(1, ν_k)) n_k n_kᵀ` of a deformation
+/// gradient `F`: `ν_k² J^{2/D}` and `n_k` the eigenvalues and eigenvectors of the left
+/// Cauchy–Green tensor `F Fᵀ` (so `n_k` are the principal directions in the current
+/// configuration), J = |det F|. The anisotropic kernel of a particle is the ellipsoid
+/// `η (m/ρ)^{1/D} T`: it widens along the directions the body is stretched in (by the
+/// isochoric stretch, up to the cap) and keeps the density-sized axis along the others, so a
+/// squeezed direction keeps its resolution. `T = I` for rotations and uniform dilatations;
+/// its largest eigenvalue is [`stretch_factor`]'s `s`.
+pub(crate) fn stretch_tensor<const D: usize>(f: &Matrix<D>, cap: f64) -> Matrix<D> {
+    let j = super::det_and_inverse(f).0.abs();
+    if !(j > 0.0 && j.is_finite()) {
+        return Matrix::identity();
+    }
+    let jd = j.powf(1.0 / D as f64);
+    // F Fᵀ padded to 3×3 with zeros: the padded axis has eigenvalue 0, so its clamped factor
+    // 1 lands outside the D×D block
+    let eig = nalgebra::SymmetricEigen::new(crate::strength::embed_velocity_gradient::<D>(&(f * f.transpose())));
+    if !eig.eigenvalues.iter().all(|l| l.is_finite()) {
+        return Matrix::identity();
+    }
+    let t = eig.eigenvalues.map(|l| (l.max(0.0).sqrt() / jd).clamp(1.0, cap));
+    let full = eig.eigenvectors * nalgebra::Matrix3::from_diagonal(&t) * eig.eigenvectors.transpose();
+    let mut block = crate::strength::in_plane_block::<D>(&full);
+    // exactly symmetric, so the pair tensors are too
+    block = (block + block.transpose()) * 0.5;
+    block
+}
+
+/// Updates each solid particle's stretch factor (and, for the anisotropic kernel, its stretch
+/// tensor) from the deformation gradient of this step's pre-pass (particles without one keep
+/// theirs); the next [`crate::stepper::Stepper::update_state`] scales the smoothing length (and
+/// the kernel tensor) by it. No-op unless the store carries the factors.
 pub(crate) fn stretch_update<const D: usize>(parts: &mut Particles<D>, cap: f64) {
     let Some(sf) = parts.solid.as_mut() else {
         return;
@@ -366,6 +395,13 @@ pub(crate) fn stretch_update<const D: usize>(parts: &mut Particles<D>, cap: f64)
     for (s, f) in sf.stretch.iter_mut().zip(&sf.f_def) {
         if let Some(f) = f {
             *s = stretch_factor(f, cap);
+        }
+    }
+    if sf.stretch_tensor.len() == sf.f_def.len() {
+        for (t, f) in sf.stretch_tensor.iter_mut().zip(&sf.f_def) {
+            if let Some(f) = f {
+                *t = stretch_tensor(f, cap);
+            }
         }
     }
 }
@@ -427,14 +463,18 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     // the deformation gradients come from the pre-pass (own and halo pairs), which forms them
     // only for a store that carries reference positions
     let hourglass_on = mats.hourglass_stiffness > 0.0 && sf.f_def.len() == parts.len();
+    // the anisotropic kernel's tensors, out of the block while its velocity gradients grow
+    let kh_col = std::mem::take(&mut sf.kernel_h);
+    let kh = (!kh_col.is_empty() && kh_col.len() == parts.len()).then_some(&kh_col[..]);
     let mut dvdt = std::mem::take(&mut parts.dvdt);
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
+        let tensors = (kh.map(|k| &k[i]), kh.map(|k| &k[j]));
         let Some((dx, r, inv_r, grad_w, h_ij)) =
-            pair_geometry(kernel, &parts.x[i], &parts.x[j], parts.h[i], parts.h[j])
+            pair_geometry_of(kernel, &parts.x[i], &parts.x[j], parts.h[i], parts.h[j], tensors)
         else {
             continue;
         };
@@ -473,6 +513,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
+    sf.kernel_h = kh_col;
     parts.solid = Some(sf);
 }
 
@@ -515,9 +556,13 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         && sf.f_def.len() == parts.len()
         && halo.x_ref.len() == halo.len()
         && halo.f_def.len() == halo.len();
+    let kh_col = std::mem::take(&mut sf.kernel_h);
+    let kh = (!kh_col.is_empty() && kh_col.len() == parts.len()).then_some(&kh_col[..]);
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
-        let Some((dx, r, inv_r, grad_w, h_ij)) = pair_geometry(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k])
+        let tensors = (kh.map(|t| &t[i]), halo.kernel_h.get(k));
+        let Some((dx, r, inv_r, grad_w, h_ij)) =
+            pair_geometry_of(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k], tensors)
         else {
             continue;
         };
@@ -557,12 +602,35 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
+    sf.kernel_h = kh_col;
     parts.solid = Some(sf);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stretch_tensor_widens_only_the_stretched_directions() {
+        let rot = nalgebra::Rotation3::from_euler_angles(0.4, 0.2, -0.9).into_inner();
+        let id = Matrix::<3>::identity();
+        assert!((stretch_tensor(&rot, 3.0) - id).norm() < 1e-12);
+        assert!((stretch_tensor(&(rot * 1.7), 3.0) - id).norm() < 1e-12);
+        // the foot of a Taylor bar: stretched 2.2x along the hoop (the current configuration's
+        // direction q = R e1), squeezed along the axis, same volume, then rotated
+        let foot = Matrix::<3>::from_diagonal(&Vector::<3>::new(2.2, 1.0, 1.0 / 2.2));
+        let f = rot * foot;
+        let t = stretch_tensor(&f, 3.0);
+        let q = rot * Vector::<3>::x();
+        let expected = id + q * q.transpose() * 1.2;
+        assert!((t - expected).norm() < 1e-12, "{t}");
+        assert!((t.symmetric_eigenvalues().max() - stretch_factor(&f, 3.0)).abs() < 1e-12);
+        // capped, and 2D
+        assert!((stretch_tensor(&f, 1.5).symmetric_eigenvalues().max() - 1.5).abs() < 1e-12);
+        let f2 = Matrix::<2>::new(2.0, 0.0, 0.0, 0.5);
+        let t2 = stretch_tensor(&f2, 3.0);
+        assert!((t2 - Matrix::<2>::new(2.0, 0.0, 0.0, 1.0)).norm() < 1e-12, "{t2}");
+    }
 
     #[test]
     fn stretch_factor_is_one_for_rotations_and_dilatations_and_the_isochoric_stretch_otherwise() {
