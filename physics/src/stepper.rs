@@ -335,6 +335,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         self.fill_young_moduli();
         self.mats.stretch_h_cap = cap;
         self.mats.stretch_anisotropic = anisotropic;
+        self.mats.fit_eta = if anisotropic { self.config.eta } else { 0.0 };
         Ok(self)
     }
 

@@ -239,9 +239,17 @@ fn hourglass_control_is_decomposition_invariant() {
 /// while the foot spreads) keeps the single-cell driver's state, smoothing lengths included.
 #[test]
 fn stretch_following_smoothing_length_is_decomposition_invariant() {
-    let set = ["lattice.spacing=1.0667e-3", "t_end=1.5e-5", "method.stretch_h_cap=2.5"];
+    let set = [
+        "lattice.spacing=1.0667e-3",
+        "t_end=1.5e-5",
+        "method.stretch_kernel=spherical",
+        "method.stretch_h_cap=2.5",
+    ];
     check("taylor_bilinear.toml", &set, &[1, 4]);
-    let off = single_cell("taylor_bilinear.toml", &set[..2]);
+    let off = single_cell(
+        "taylor_bilinear.toml",
+        &[&set[..3], &["method.stretch_h_cap=1"]].concat(),
+    );
     let on = single_cell("taylor_bilinear.toml", &set);
     // the option is in force: the foot's kernels grow
     let (h_off, h_on) = (col(&off, "h"), col(&on, "h"));
@@ -265,9 +273,10 @@ fn anisotropic_stretch_kernel_is_decomposition_invariant() {
         "method.stretch_kernel=anisotropic",
     ];
     check("taylor_bilinear.toml", &set, &[1, 4]);
+    let spherical = [&set[..3], &["method.stretch_kernel=spherical"]].concat();
     let d = max_diff(
         &single_cell("taylor_bilinear.toml", &set),
-        &single_cell("taylor_bilinear.toml", &set[..3]),
+        &single_cell("taylor_bilinear.toml", &spherical),
     );
     assert!(d > 1e-6, "the anisotropic kernel changes the state by only {d:e}");
 }

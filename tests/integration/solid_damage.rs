@@ -203,17 +203,19 @@ fn bar_shape(x: &[[f64; 3]], side: f64) -> (f64, f64) {
 
 /// The Wilkins–Guinan / Simo (1992) copper bar (inputs/taylor_bilinear.toml: 32.4 mm × R 3.2 mm,
 /// 227 m/s, bilinear J2, Y = 400 MPa, H = 100 MPa; a mirror pair, whose symmetry plane is the
-/// frictionless wall; polar lattice, η = 1.6) at 6 particles across the diameter (1.07 mm,
-/// 2 × 840 particles, ~12 s in release) to 80 µs, against the published simulations: final
+/// frictionless wall; polar lattice, the anisotropic stretch-following kernel at η = 1.2) at 6
+/// particles across the diameter (1.07 mm, 2 × 840 particles, ~16 s in release) to 80 µs,
+/// against the published simulations: final
 /// radius of the impact face 7.12 mm (Simo 1992; 7.11 mm Zienkiewicz et al. 1998, 7.22 mm
 /// Foulk et al. 2021) and final length 21.42 mm (converged FE runs, see BENCHMARKS.md).
 ///
 /// The bands are the discretisation error this resolution was measured to have, with a
-/// margin, and its sign: measured L_f = 22.50 mm (+5.0 %) and R_f = 5.87 mm (−17.6 %); at 8,
-/// 12 and 16 across both errors shrink (BENCHMARKS.md table, session 10), so a change that
+/// margin, and its sign: measured L_f = 22.45 mm (+4.8 %) and R_f = 6.06 mm (−14.9 %); at 8,
+/// 12 and 16 across both errors shrink (BENCHMARKS.md table, session 21), so a change that
 /// breaks the plastic flow (no hardening: a longer foot; no strength: a splash; a plane that
-/// sticks) leaves these bands. The length must lie within [+2 %, +8 %] of 21.42 mm and the
-/// radius within [−23 %, −12 %] of 7.12 mm. The shape is corrected by the t = 0 offset between
+/// sticks; a kernel that lets the rim crack: a foot that keeps growing) leaves these bands.
+/// The length must lie within [+2 %, +8 %] of 21.42 mm and the radius within [−20 %, −10 %]
+/// of 7.12 mm. The shape is corrected by the t = 0 offset between
 /// the particle centres and the bar's surface, as in the benchmark. The two bars must stay
 /// mirror images (the pair solvers are mirror-symmetric): their shapes agree to 1e-9
 /// relative, far above the round-off of a symmetric sum (measured: 1e-16) and far below any
@@ -235,7 +237,7 @@ fn coarse_taylor_bar_is_within_its_measured_band_of_the_published_shape() {
         d_m / d_c - 1.0
     );
     assert!((0.02..=0.08).contains(&l_err), "L_f = {length:e} m ({l_err:+.3})");
-    assert!((-0.23..=-0.12).contains(&r_err), "R_f = {radius:e} m ({r_err:+.3})");
+    assert!((-0.20..=-0.10).contains(&r_err), "R_f = {radius:e} m ({r_err:+.3})");
     assert!(
         (l_m / l_c - 1.0).abs() < 1e-9 && (d_m / d_c - 1.0).abs() < 1e-9,
         "mirror pair lost its symmetry: L {l_c:e} vs {l_m:e}, D {d_c:e} vs {d_m:e}"

@@ -69,6 +69,9 @@ pub struct MaterialTable {
     /// axes `η (m/ρ)^{1/D} · min(cap, max(1, ν_k))`, ν_k the isochoric principal stretches)
     /// instead of a sphere of the largest of them (see `solid.rs`).
     pub stretch_anisotropic: bool,
+    /// η of the density-sized smoothing length the deformation-gradient fit weights with
+    /// (0: the pairs' own smoothing lengths; set for the anisotropic kernel).
+    pub fit_eta: f64,
 }
 
 impl MaterialTable {
@@ -86,6 +89,7 @@ impl MaterialTable {
             hourglass_modulus: vec![0.0; eos.len()],
             stretch_h_cap: 1.0,
             stretch_anisotropic: false,
+            fit_eta: 0.0,
         }
     }
 

@@ -246,6 +246,29 @@ fn fit_terms<const D: usize, K: Kernel>(
     Some((dx * dx_ref.transpose() * k, dx_ref * dx_ref.transpose() * k))
 }
 
+/// The smoothing lengths the deformation-gradient fit weights with: the pairs' own (`None`),
+/// or, for the anisotropic stretch-following kernel, the density-sized `η (m/ρ)^{1/D}`, so
+/// that the fitted F does not depend on the kernel it shapes. (A fit over the stretched
+/// support fed the stretch back into F: at η = 1.2 a one-cell run and the single-cell driver
+/// then drifted apart at the foot's rim, by a factor of about 10³ every 2.5 µs; with this
+/// fit they agree bitwise. BENCHMARKS, "Taylor bar", session 21.)
+fn fit_lengths<const D: usize>(mats: &MaterialTable, m: &[f64], rho: &[f64]) -> Option<Vec<f64>> {
+    (mats.fit_eta > 0.0).then(|| {
+        m.iter()
+            .zip(rho)
+            .map(|(&m, &rho)| {
+                let vol = m / rho;
+                mats.fit_eta
+                    * match D {
+                        1 => vol,
+                        2 => vol.sqrt(),
+                        _ => vol.cbrt(),
+                    }
+            })
+            .collect()
+    })
+}
+
 /// Hourglass pre-pass over own pairs: starts the sums of the deformation-gradient fit (see the
 /// module docs), `A_i = Σ_j V_j k_ij x_ij X_ijᵀ` and `B_i = Σ_j V_j k_ij X_ij X_ijᵀ` over the
 /// bonded pairs (both sides). No-op unless the hourglass control is on and the store carries
@@ -266,6 +289,8 @@ pub(crate) fn hourglass_prepass_own<const D: usize, K: Kernel>(
         return;
     }
     sf.hg_sums.resize(n, (Matrix::<D>::zeros(), Matrix::<D>::zeros()));
+    let fit_h = fit_lengths::<D>(mats, &parts.m, &parts.rho);
+    let h = fit_h.as_deref().unwrap_or(&parts.h);
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
         let (mi, mj) = (parts.material[i] as usize, parts.material[j] as usize);
@@ -274,7 +299,7 @@ pub(crate) fn hourglass_prepass_own<const D: usize, K: Kernel>(
             continue;
         }
         let dx_ref = sf.x_ref[j] - sf.x_ref[i];
-        let h_ij = 0.5 * (parts.h[i] + parts.h[j]);
+        let h_ij = 0.5 * (h[i] + h[j]);
         let Some((outer_x, outer_r)) = fit_terms(kernel, &(parts.x[j] - parts.x[i]), &dx_ref, h_ij) else {
             continue;
         };
@@ -303,6 +328,12 @@ pub(crate) fn hourglass_prepass_halo<const D: usize, K: Kernel>(
     if sf.hg_sums.len() != n || halo.x_ref.len() != halo.len() {
         return;
     }
+    let fit_own = fit_lengths::<D>(mats, &parts.m, &parts.rho);
+    let fit_halo = fit_lengths::<D>(mats, &halo.m, &halo.rho);
+    let (h_own, h_halo) = (
+        fit_own.as_deref().unwrap_or(&parts.h),
+        fit_halo.as_deref().unwrap_or(&halo.h),
+    );
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let (mi, mk) = (parts.material[i] as usize, halo.material[k] as usize);
@@ -312,7 +343,7 @@ pub(crate) fn hourglass_prepass_halo<const D: usize, K: Kernel>(
             continue;
         }
         let dx_ref = halo.x_ref[k] - sf.x_ref[i];
-        let h_ij = 0.5 * (parts.h[i] + halo.h[k]);
+        let h_ij = 0.5 * (h_own[i] + h_halo[k]);
         let Some((outer_x, outer_r)) = fit_terms(kernel, &(halo.x[k] - parts.x[i]), &dx_ref, h_ij) else {
             continue;
         };
