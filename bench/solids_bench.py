@@ -10,8 +10,10 @@ matplotlib is available, bench/work_precision_plate_impact.png (plate impact and
 panels).
 
 Run from the repository root after `cargo build --release`:
-    python3 bench/solids_bench.py              # everything (the Taylor runs take ~25 CPU min)
+    python3 bench/solids_bench.py              # everything (the Taylor runs take ~1.5 CPU hours)
     python3 bench/solids_bench.py --only taylor    # rerun the Taylor rows, keep the others
+    python3 bench/solids_bench.py --only taylor_bilinear [--reuse]   # that scene's rows only;
+        # --reuse reads runs already in out/bench_<scene>_<spacing> (summary.json, cpu_s.txt)
     python3 bench/solids_bench.py --only plate     # rerun plate impact and spall, keep Taylor
     python3 bench/solids_bench.py --plot           # redraw the PNG from the CSV
 The Taylor runs keep their output in out/bench_<scene>_<spacing> (bench/taylor_shape.py
@@ -33,7 +35,7 @@ SPACINGS = ["2.0e-5", "1.0e-5", "5.0e-6", "2.5e-6"]
 # Taylor bars: (scene file, spacings, L0, D0, reference L_f, reference D_f, label), mm. Both
 # scenes are mirror pairs (two bars colliding about x = 0): each is measured on its x > 0 bar.
 TAYLOR = [
-    ("taylor_bilinear", ["8.0e-4", "5.3333e-4", "4.0e-4"], 32.4, 6.4, 21.42, 2 * 7.12,
+    ("taylor_bilinear", ["1.0667e-3", "8.0e-4", "5.3333e-4", "4.0e-4", "3.2e-4"], 32.4, 6.4, 21.42, 2 * 7.12,
      "Wilkins-Guinan Cu, vs simulations (Simo 1992 R_f; FE L_f)"),
     ("taylor_bar", ["7.62e-4", "5.08e-4"], 25.4, 7.62, 16.21, 13.56,
      "OFHC Cu JC, vs the J&C 1983 shot"),
@@ -55,8 +57,19 @@ def run(scene, sets, out=None):
     if p.returncode != 0:
         sys.exit(p.stderr)
     cpu = float(p.stderr.strip().splitlines()[-1])
+    with open(os.path.join(out, "cpu_s.txt"), "w") as f:
+        f.write(f"{cpu}\n")
     summary = json.load(open(os.path.join(out, "summary.json")))
     return cpu, summary, out
+
+
+def reused(out):
+    """(cpu seconds, summary) of a run already in `out`, or None."""
+    try:
+        cpu = float(open(os.path.join(out, "cpu_s.txt")).read())
+        return cpu, json.load(open(os.path.join(out, "summary.json")))
+    except (OSError, ValueError):
+        return None
 
 
 def plate_rows():
@@ -90,13 +103,19 @@ def plate_rows():
     return rows
 
 
-def taylor_rows():
+def taylor_rows(only=None, reuse=False):
     rows = []
     for scene, spacings, l0, d0, lref, dref, _ in TAYLOR:
+        if only is not None and scene != only:
+            continue
         for dx in spacings:
             out = os.path.join("out", f"bench_{scene}_{dx}")
-            cpu, s, _ = run(f"inputs/{scene}.toml",
-                            [f"lattice.spacing={dx}", "output.snapshot_every=2.0e-5"], out)
+            got = reused(out) if reuse else None
+            if got is None:
+                cpu, s, _ = run(f"inputs/{scene}.toml",
+                                [f"lattice.spacing={dx}", "output.snapshot_every=2.0e-5"], out)
+            else:
+                cpu, s = got
             hist = taylor_shape.history(out, l0 * 1e-3, d0 * 1e-3, half=True)
             lf, df = hist[-1][1] * 1e3, hist[-1][2] * 1e3
             rows.append({"scene": scene, "method": "csph-acoustic-o2", "spacing": dx,
@@ -127,10 +146,12 @@ def main():
         part = args[args.index("--only") + 1]
         if part == "taylor":
             rows = [r for r in old if not r["scene"].startswith("taylor")] + taylor_rows()
+        elif part in [t[0] for t in TAYLOR]:
+            rows = [r for r in old if r["scene"] != part] + taylor_rows(part, "--reuse" in args)
         elif part == "plate":
             rows = plate_rows() + [r for r in old if r["scene"].startswith("taylor")]
         else:
-            sys.exit(f"--only taylor | plate, not {part}")
+            sys.exit(f"--only taylor | plate | taylor_bilinear | taylor_bar, not {part}")
     else:
         rows = plate_rows() + taylor_rows()
     if "--plot" not in args:

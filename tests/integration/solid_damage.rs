@@ -204,13 +204,13 @@ fn bar_shape(x: &[[f64; 3]], side: f64) -> (f64, f64) {
 /// The Wilkins–Guinan / Simo (1992) copper bar (inputs/taylor_bilinear.toml: 32.4 mm × R 3.2 mm,
 /// 227 m/s, bilinear J2, Y = 400 MPa, H = 100 MPa; a mirror pair, whose symmetry plane is the
 /// frictionless wall; polar lattice, the anisotropic stretch-following kernel at η = 1.2) at 6
-/// particles across the diameter (1.07 mm, 2 × 840 particles, ~16 s in release) to 80 µs,
+/// particles across the diameter (1.07 mm, 2 × 840 particles, ~20 s in release) to 80 µs,
 /// against the published simulations: final
 /// radius of the impact face 7.12 mm (Simo 1992; 7.11 mm Zienkiewicz et al. 1998, 7.22 mm
 /// Foulk et al. 2021) and final length 21.42 mm (converged FE runs, see BENCHMARKS.md).
 ///
 /// The bands are the discretisation error this resolution was measured to have, with a
-/// margin, and its sign: measured L_f = 22.45 mm (+4.8 %) and R_f = 6.06 mm (−14.9 %); at 8,
+/// margin, and its sign: measured L_f = 22.44 mm (+4.8 %) and R_f = 6.05 mm (−15.0 %); at 8,
 /// 12 and 16 across both errors shrink (BENCHMARKS.md table, session 21), so a change that
 /// breaks the plastic flow (no hardening: a longer foot; no strength: a splash; a plane that
 /// sticks; a kernel that lets the rim crack: a foot that keeps growing) leaves these bands.
