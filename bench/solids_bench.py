@@ -191,7 +191,7 @@ def plot(rows):
         bx.semilogx([p[0] for p in pts], [p[2] for p in pts], "s--", color=colour,
                     label=f"{label}: D_f error")
     bx.axhline(0.0, color="k", lw=0.8)
-    bx.set_xlabel("CPU seconds (one core)")
+    bx.set_xlabel("CPU seconds (user time; the Wilkins-Guinan runs on 2 threads)")
     bx.set_ylabel("signed error of the final shape (%)")
     bx.set_title("Taylor bars (3D): final length and foot diameter")
     bx.grid(True, which="both", alpha=0.3)
