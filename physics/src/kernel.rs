@@ -50,6 +50,16 @@ fn pow_d<const D: usize>(x: f64) -> f64 {
     }
 }
 
+/// `v^{1/D}`: the length of a particle of volume `v` (its smoothing length is η times that).
+#[inline(always)]
+pub fn particle_size<const D: usize>(v: f64) -> f64 {
+    match D {
+        1 => v,
+        2 => v.sqrt(),
+        _ => v.cbrt(),
+    }
+}
+
 /// A radially symmetric SPH smoothing kernel with compact support.
 pub trait Kernel: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// Support radius in units of `h`: `W(r, h) = 0` for `r ≥ SUPPORT · h`.

@@ -497,12 +497,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 p.c[i] = c_long;
                 p.p[i] = st.p.max(p_floor);
             }
-            let vol = p.m[i] / rho;
-            let size = match D {
-                1 => vol,
-                2 => vol.sqrt(),
-                _ => vol.cbrt(),
-            };
+            let size = crate::kernel::particle_size::<D>(p.m[i] / rho);
             p.h[i] = eta * stretch_of(p, i) * size;
             if let Some(sf) = p.solid.as_mut()
                 && let Some(t) = sf.stretch_tensor.get(i)
@@ -1097,13 +1092,7 @@ fn stretch_of<const D: usize>(p: &Particles<D>, i: usize) -> f64 {
 fn predicted_h<const D: usize>(p: &Particles<D>, i: usize, dt: f64, eta: f64) -> f64 {
     let rho_pred = p.rho[i] + dt * p.drhodt[i];
     if rho_pred > 0.0 {
-        let vol = p.m[i] / rho_pred;
-        eta * stretch_of(p, i)
-            * match D {
-                1 => vol,
-                2 => vol.sqrt(),
-                _ => vol.cbrt(),
-            }
+        eta * stretch_of(p, i) * crate::kernel::particle_size::<D>(p.m[i] / rho_pred)
     } else {
         f64::INFINITY
     }

@@ -192,7 +192,7 @@ impl<const D: usize> SolidFields<D> {
     /// The kernel tensors in effect, when the store carries them for every particle.
     #[inline]
     pub fn kernel_tensors(&self) -> Option<&[Matrix<D>]> {
-        (!self.kernel_h.is_empty() && self.kernel_h.len() == self.s.len()).then_some(&self.kernel_h[..])
+        full_column(&self.kernel_h, self.s.len())
     }
 
     /// Particle `i`'s stretch factor of the smoothing length (1 when the store has none).
@@ -238,6 +238,12 @@ impl<const D: usize> SolidFields<D> {
         for_nonempty(&mut self.f_def, op);
         for_nonempty(&mut self.hg_sums, op);
     }
+}
+
+/// An optional column, when it holds an entry for each of `n > 0` particles.
+#[inline]
+pub fn full_column<T>(col: &[T], n: usize) -> Option<&[T]> {
+    (n > 0 && col.len() == n).then_some(col)
 }
 
 /// An operation applied alike to every per-particle column of a store (a reordering, a

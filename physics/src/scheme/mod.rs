@@ -228,8 +228,26 @@ fn halo_side<const D: usize>(h: &Halo<D>, mats: &MaterialTable, k: usize, grads:
     }
 }
 
-/// Pairs whose separation is inside the kernel support (the list may hold pairs up to the
-/// skin): `(dx, r, 1/r, ∇_i W_ij, h_ij)`.
+/// `(x_i − x_j, r², h_ij)` of a pair inside the sphere `S h_ij` (the list may hold pairs up to
+/// the skin), `None` outside it or for coincident particles.
+#[inline(always)]
+fn within_support<const D: usize, K: Kernel>(
+    xi: &Vector<D>,
+    xj: &Vector<D>,
+    hi: f64,
+    hj: f64,
+) -> Option<(Vector<D>, f64, f64)> {
+    let dx = xi - xj;
+    let r2 = dx.norm_squared();
+    let h_ij = 0.5 * (hi + hj);
+    let rc = K::SUPPORT * h_ij;
+    if r2 >= rc * rc || r2 == 0.0 {
+        return None;
+    }
+    Some((dx, r2, h_ij))
+}
+
+/// Pairs whose separation is inside the kernel support: `(dx, r, 1/r, ∇_i W_ij, h_ij)`.
 #[inline(always)]
 fn pair_geometry<const D: usize, K: Kernel>(
     kernel: &K,
@@ -238,13 +256,7 @@ fn pair_geometry<const D: usize, K: Kernel>(
     hi: f64,
     hj: f64,
 ) -> Option<(Vector<D>, f64, f64, Vector<D>, f64)> {
-    let dx = xi - xj;
-    let r2 = dx.norm_squared();
-    let h_ij = 0.5 * (hi + hj);
-    let rc = K::SUPPORT * h_ij;
-    if r2 >= rc * rc || r2 == 0.0 {
-        return None;
-    }
+    let (dx, r2, h_ij) = within_support::<D, K>(xi, xj, hi, hj)?;
     let r = r2.sqrt();
     let inv_r = 1.0 / r;
     Some((dx, r, inv_r, dx * (kernel.dw::<D>(r, h_ij) * inv_r), h_ij))
@@ -265,13 +277,7 @@ fn pair_geometry_aniso<const D: usize, K: Kernel>(
     (hi, hj): (f64, f64),
     (ki, kj): (&Matrix<D>, &Matrix<D>),
 ) -> Option<(Vector<D>, f64, f64, Vector<D>, f64)> {
-    let dx = xi - xj;
-    let r2 = dx.norm_squared();
-    let h_ij = 0.5 * (hi + hj);
-    let rc = K::SUPPORT * h_ij;
-    if r2 >= rc * rc || r2 == 0.0 {
-        return None;
-    }
+    let (dx, r2, h_ij) = within_support::<D, K>(xi, xj, hi, hj)?;
     let (det_h, g) = det_and_inverse(&((ki + kj) * 0.5));
     if det_h.is_nan() || det_h <= 0.0 {
         return None;

@@ -256,15 +256,7 @@ fn fit_lengths<const D: usize>(mats: &MaterialTable, m: &[f64], rho: &[f64]) -> 
     (mats.fit_eta > 0.0).then(|| {
         m.iter()
             .zip(rho)
-            .map(|(&m, &rho)| {
-                let vol = m / rho;
-                mats.fit_eta
-                    * match D {
-                        1 => vol,
-                        2 => vol.sqrt(),
-                        _ => vol.cbrt(),
-                    }
-            })
+            .map(|(&m, &rho)| mats.fit_eta * crate::kernel::particle_size::<D>(m / rho))
             .collect()
     })
 }
@@ -494,9 +486,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     // the deformation gradients come from the pre-pass (own and halo pairs), which forms them
     // only for a store that carries reference positions
     let hourglass_on = mats.hourglass_stiffness > 0.0 && sf.f_def.len() == parts.len();
-    // the anisotropic kernel's tensors, out of the block while its velocity gradients grow
-    let kh_col = std::mem::take(&mut sf.kernel_h);
-    let kh = (!kh_col.is_empty() && kh_col.len() == parts.len()).then_some(&kh_col[..]);
+    let kh = crate::store::full_column(&sf.kernel_h, parts.len());
     let mut dvdt = std::mem::take(&mut parts.dvdt);
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
@@ -544,7 +534,6 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
-    sf.kernel_h = kh_col;
     parts.solid = Some(sf);
 }
 
@@ -587,8 +576,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         && sf.f_def.len() == parts.len()
         && halo.x_ref.len() == halo.len()
         && halo.f_def.len() == halo.len();
-    let kh_col = std::mem::take(&mut sf.kernel_h);
-    let kh = (!kh_col.is_empty() && kh_col.len() == parts.len()).then_some(&kh_col[..]);
+    let kh = crate::store::full_column(&sf.kernel_h, parts.len());
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let tensors = (kh.map(|t| &t[i]), halo.kernel_h.get(k));
@@ -633,7 +621,6 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
-    sf.kernel_h = kh_col;
     parts.solid = Some(sf);
 }
 
