@@ -2,11 +2,12 @@
 //! step, exchanging halos with its neighbours while it computes its own pairs.
 //!
 //! Per step (command `{dt, rebuild}` from the coordinator):
-//! 1. kick–drift, state; on a rebuild step: report h_max, receive the halo band, find each
-//!    particle's new cell and report the links the particles need, receive the new links,
-//!    migrate particles to the cell of their nearest generator (every linked peer sends a
-//!    possibly empty message), rebuild the pair list, choose the halo members per link and
-//!    send full halos; otherwise send state refreshes in the same order;
+//! 1. kick–drift, state; on a rebuild step: find each particle's new cell (its nearest
+//!    generator image) and report h_max and the links the particles need, send the leavers
+//!    and sort and pair the particles that stay, receive the new links (and the cells that
+//!    send this one migrants; a band round first where the hint fell short), check that
+//!    every leaver went along a link, take the migrants, pair them, choose the halo members
+//!    per link and send full halos; otherwise send state refreshes in the same order;
 //! 2. own pairs (`forces_local`) while the halos are in flight;
 //! 3. await the halos (rebuild steps: own–halo pairs per link), `forces_external` per link
 //!    in link order (so the arithmetic does not depend on arrival order);
@@ -166,6 +167,13 @@ struct Drawn<const D: usize> {
     drawn: Option<(Vec<Target<D>>, Vec<LinkNeed<D>>)>,
     /// The smoothing length this cell reports.
     h_max: f64,
+}
+
+/// What [`Cell::depart`] did before the links came: how many particles stayed, and each way
+/// out (a particle taking it, its cell and image offset), which must be on a link.
+struct Departure<const D: usize> {
+    n_kept: usize,
+    moves: Vec<(usize, usize, Vector<D>)>,
 }
 
 /// A cell's state before a plain step of a pipelined run.
@@ -1186,12 +1194,26 @@ where
     /// its nearest generator image, the pair list and the halo members per link. `late`: at
     /// the end of a step (the particles carry no half-step values; the smoothing lengths the
     /// links were drawn for are checked against the ones the step ended with).
+    ///
+    /// Where the hint drew each particle's new cell, the leavers are sent and the particles
+    /// that stay sorted and paired *before* the links are awaited: a particle's cell is its
+    /// nearest generator image, known from the generators alone. Only the check that every
+    /// leaver's cell is linked waits for the links, which also name the cells that send this
+    /// one migrants (no batch is sent empty). The round's wait for the last cell's needs is
+    /// then spent pairing, and no cell waits for a peer's empty batch.
     async fn receive_links(&mut self, step: u64, d: Drawn<D>, late: bool) -> Result<(), String> {
         let g = self.generator;
         let Drawn { grid, drawn, .. } = d;
         let kids = self.tree.children(self.id);
         let parent = self.tree.parent(self.id);
-        let mut targets = drawn.map(|(t, _)| t).unwrap_or_default();
+        let mut targets = Vec::new();
+        let mut early = None;
+        // the positions every particle had, for the needs of a band round after they left
+        let mut all_x = None;
+        if let Some((t, _)) = drawn {
+            all_x = Some(self.p.x.clone());
+            early = Some(self.depart(step, &t, late)?);
+        }
         let t = self.stamp();
         let mut got = self
             .collect(1, |m| matches!(m, Message::Band(_) | Message::Topology(_)))
@@ -1214,8 +1236,11 @@ where
                 for child in kids.clone() {
                     self.send(child, Message::Band(band))?;
                 }
-                let mut needs;
-                (targets, needs) = link_needs(self.id, &self.p.x, &grid, band);
+                let xs = all_x.as_deref().unwrap_or(&self.p.x);
+                let (drawn_targets, mut needs) = link_needs(self.id, xs, &grid, band);
+                if early.is_none() {
+                    targets = drawn_targets;
+                }
                 self.book("link needs", Cat::Compute, t);
                 for msg in self
                     .gather_children("await subtree needs", None, |m| matches!(m, Message::Needs(_)))
@@ -1240,6 +1265,7 @@ where
             }
             _ => return Err(format!("cell {}: expected the halo band or links", self.id)),
         };
+        drop(all_x);
         // keep this cell's links, pass the rest down
         let t = self.stamp();
         let mut mine = None;
@@ -1260,7 +1286,7 @@ where
             self.send(child, Message::Topology(v))?;
         }
         self.book("pass links down", Cat::Exchange, t);
-        let topo = mine.ok_or_else(|| format!("step {}, cell {}: no links for this cell", self.step, self.id))?;
+        let mut topo = mine.ok_or_else(|| format!("step {}, cell {}: no links for this cell", self.step, self.id))?;
         if topo.peer_h.len() != topo.links.len() {
             return Err(format!(
                 "step {}, cell {}: {} peer smoothing lengths for {} links",
@@ -1270,112 +1296,52 @@ where
                 topo.links.len()
             ));
         }
-        self.links = topo.links;
-        let peer_h = topo.peer_h;
+        self.links = std::mem::take(&mut topo.links);
+        let peer_h = std::mem::take(&mut topo.peer_h);
         let own_h = topo.own_h;
         let n_links = self.links.len();
 
-        // migration: every particle to the cell of its nearest generator image
-        let t = self.stamp();
-        let shifts: Vec<Vector<D>> = self.links.iter().map(|l| l.shift(&self.domain)).collect();
-        let peers: Vec<usize> = {
-            let mut v: Vec<usize> = self.links.iter().map(|l| l.peer).filter(|&b| b != self.id).collect();
-            v.dedup();
-            v
+        // migration: every particle to the cell of its nearest generator image, on a link
+        let departed = match early {
+            Some(dep) => dep,
+            None => self.depart(step, &targets, late)?,
         };
-        let mut out: BTreeMap<usize, ParticleBatch<D>> = peers.iter().map(|&b| (b, ParticleBatch::default())).collect();
-        // the particles that stay are compacted in place (most do), the leavers copied out
-        let mut stays = vec![false; self.p.len()];
-        let mut wrapped: Vec<(usize, Vector<D>)> = Vec::new();
-        let (mut kv, mut kr, mut ke) = (Vec::new(), Vec::new(), Vec::new());
-        let mut ks = Vec::new();
+        let t = self.stamp();
+        let senders = topo.senders;
+        if let Some((i, cell, offset)) = departed
+            .moves
+            .iter()
+            .find(|(_, c, o)| !self.links.iter().any(|l| l.peer == *c && l.offset == *o))
         {
-            let (vh, rh, eh) = self.stepper.half_step();
-            // at a step's end the particles are whole: the next drift starts from them
-            let has_half = !late && vh.len() == self.p.len();
-            let sh = if late { &[][..] } else { self.stepper.solid_half_step() };
-            let s_half = |i: usize| sh.get(i).copied().or_else(|| self.p.solid.as_ref().map(|sf| sf.s[i]));
-            let zero = Vector::<D>::zeros();
-            for (i, target) in targets.iter().enumerate() {
-                let half = has_half.then(|| (&vh[i], rh[i], eh[i]));
-                let (peer, shift) = if target.cell == self.id && target.offset == zero {
-                    (self.id, zero)
-                } else {
-                    let l = self
-                        .links
-                        .iter()
-                        .position(|l| l.peer == target.cell && l.offset == target.offset)
-                        .ok_or_else(|| {
-                            format!(
-                                "step {}, cell {}: particle {i} goes to cell {} on no link",
-                                self.step, self.id, target.cell
-                            )
-                        })?;
-                    (target.cell, shifts[l])
-                };
-                if peer == self.id {
-                    stays[i] = true;
-                    if shift != zero {
-                        wrapped.push((i, shift));
-                    }
-                    let (v, r, e) = half.unwrap_or((&self.p.v[i], self.p.rho[i], self.p.e[i]));
-                    kv.push(*v);
-                    kr.push(r);
-                    ke.push(e);
-                    if let Some(s) = s_half(i) {
-                        ks.push(s);
-                    }
-                } else if let Some(b) = out.get_mut(&peer) {
-                    b.push_from(&self.p, i, &shift, half);
-                    if let Some(s) = s_half(i) {
-                        b.push_s_half(s);
-                    }
-                }
-            }
-        }
-        for (b, batch) in out {
-            self.send(b, Message::Migrate { step, batch })?;
-        }
-        for (i, shift) in wrapped {
-            self.p.x[i] -= shift;
-        }
-        self.p.retain_mask(&stays);
-        // the scratch a fresh store would not have: gradients zero, no correction matrices,
-        // no hourglass fits (the next pre-pass recomputes them all)
-        let n_kept = self.p.len();
-        if let Some(g) = self.p.grad.as_mut() {
-            g.clear(n_kept);
-        }
-        self.p.kcorr = None;
-        if let Some(sf) = self.p.solid.as_mut() {
-            sf.f_def.clear();
-            sf.hg_sums.clear();
+            return Err(format!(
+                "step {}, cell {}: particle {i} goes to cell {cell} (image offset {:?}) on no link",
+                self.step,
+                self.id,
+                offset.as_slice()
+            ));
         }
         self.book("migrate: send", Cat::Exchange, t);
-        // the particles that stay are sorted and paired while the migrants travel (their
-        // pairs are added when they have arrived)
-        let t = self.stamp();
-        self.stepper.set_half_step(kv, kr, ke);
-        if self.p.solid.is_some() {
-            self.stepper.set_solid_half_step(ks);
-        }
-        self.stepper.invalidate();
-        self.stepper
-            .rebuild_start(&mut self.p)
-            .map_err(|e| self.phys("rebuild", e))?;
-        self.book("rebuild: kept pairs", Cat::Compute, t);
+        let n_kept = departed.n_kept;
         let t = self.stamp();
         let mut got = self
             .collect(
-                peers.len(),
+                senders.len(),
                 |m| matches!(m, Message::Migrate { step: s, .. } if *s == step),
             )
             .await?;
         self.book("await migrants", Cat::Wait, t);
         let t = self.stamp();
+        got.sort_by_key(|e| e.from);
+        if !got.iter().map(|e| e.from as u32).eq(senders.iter().copied()) {
+            return Err(format!(
+                "step {}, cell {}: migrants from cells {:?}, expected from {senders:?}",
+                self.step,
+                self.id,
+                got.iter().map(|e| e.from).collect::<Vec<_>>()
+            ));
+        }
         let (mut kv, mut kr, mut ke) = self.stepper.take_half_step();
         let mut ks = self.stepper.take_solid_half_step();
-        got.sort_by_key(|e| e.from);
         for env in got {
             if let Message::Migrate { batch, .. } = env.msg {
                 for k in 0..batch.len() {
@@ -1427,6 +1393,98 @@ where
         }
         self.book("rebuild: migrant pairs, halo choice", Cat::Compute, t);
         Ok(())
+    }
+
+    /// Sends every particle whose nearest generator image (`targets`, one per particle) is
+    /// another cell's, or another image of this one, to that cell (non-empty batches only),
+    /// keeps the rest, and sorts and pairs them while the migrants travel.
+    fn depart(&mut self, step: u64, targets: &[Target<D>], late: bool) -> Result<Departure<D>, String> {
+        if targets.len() != self.p.len() {
+            return Err(format!(
+                "step {}, cell {}: {} migration targets for {} particles",
+                self.step,
+                self.id,
+                targets.len(),
+                self.p.len()
+            ));
+        }
+        let t = self.stamp();
+        let len = self.domain.length();
+        let mut out: BTreeMap<usize, ParticleBatch<D>> = BTreeMap::new();
+        let mut moves: Vec<(usize, usize, Vector<D>)> = Vec::new();
+        // the particles that stay are compacted in place (most do), the leavers copied out
+        let mut stays = vec![false; self.p.len()];
+        let mut wrapped: Vec<(usize, Vector<D>)> = Vec::new();
+        let (mut kv, mut kr, mut ke) = (Vec::new(), Vec::new(), Vec::new());
+        let mut ks = Vec::new();
+        {
+            let (vh, rh, eh) = self.stepper.half_step();
+            // at a step's end the particles are whole: the next drift starts from them
+            let has_half = !late && vh.len() == self.p.len();
+            let sh = if late { &[][..] } else { self.stepper.solid_half_step() };
+            let s_half = |i: usize| sh.get(i).copied().or_else(|| self.p.solid.as_ref().map(|sf| sf.s[i]));
+            let zero = Vector::<D>::zeros();
+            for (i, target) in targets.iter().enumerate() {
+                let half = has_half.then(|| (&vh[i], rh[i], eh[i]));
+                let shift = target.offset.component_mul(&len);
+                let moved = target.cell != self.id || shift != zero;
+                if moved && !moves.iter().any(|(_, c, o)| *c == target.cell && *o == target.offset) {
+                    // each way out is checked against the links when they come
+                    moves.push((i, target.cell, target.offset));
+                }
+                if target.cell == self.id {
+                    stays[i] = true;
+                    if shift != zero {
+                        wrapped.push((i, shift));
+                    }
+                    let (v, r, e) = half.unwrap_or((&self.p.v[i], self.p.rho[i], self.p.e[i]));
+                    kv.push(*v);
+                    kr.push(r);
+                    ke.push(e);
+                    if let Some(s) = s_half(i) {
+                        ks.push(s);
+                    }
+                } else {
+                    let b = out.entry(target.cell).or_default();
+                    b.push_from(&self.p, i, &shift, half);
+                    if let Some(s) = s_half(i) {
+                        b.push_s_half(s);
+                    }
+                }
+            }
+        }
+        for (b, batch) in out {
+            self.send(b, Message::Migrate { step, batch })?;
+        }
+        for (i, shift) in wrapped {
+            self.p.x[i] -= shift;
+        }
+        self.p.retain_mask(&stays);
+        // the scratch a fresh store would not have: gradients zero, no correction matrices,
+        // no hourglass fits (the next pre-pass recomputes them all)
+        let n_kept = self.p.len();
+        if let Some(g) = self.p.grad.as_mut() {
+            g.clear(n_kept);
+        }
+        self.p.kcorr = None;
+        if let Some(sf) = self.p.solid.as_mut() {
+            sf.f_def.clear();
+            sf.hg_sums.clear();
+        }
+        self.book("migrate: send", Cat::Exchange, t);
+        // the particles that stay are sorted and paired while the migrants travel (their
+        // pairs are added when they have arrived)
+        let t = self.stamp();
+        self.stepper.set_half_step(kv, kr, ke);
+        if self.p.solid.is_some() {
+            self.stepper.set_solid_half_step(ks);
+        }
+        self.stepper.invalidate();
+        self.stepper
+            .rebuild_start(&mut self.p)
+            .map_err(|e| self.phys("rebuild", e))?;
+        self.book("rebuild: kept pairs", Cat::Compute, t);
+        Ok(Departure { n_kept, moves })
     }
 
     /// Full halos to every link, in the members chosen at the last rebuild (after its drift,

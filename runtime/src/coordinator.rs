@@ -670,6 +670,17 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 .collect();
         }
         self.state.links = links_from_needs(gens, &needs, band, &self.domain);
+        // who sends whom migrants: the cells' own migration paths
+        let mut senders = vec![Vec::new(); self.n];
+        for nd in needs.iter().filter(|nd| nd.migrates && nd.cell != nd.peer) {
+            if let Some(s) = senders.get_mut(nd.peer as usize) {
+                s.push(nd.cell);
+            }
+        }
+        for s in &mut senders {
+            s.sort_unstable();
+            s.dedup();
+        }
         // a cell's largest h after the migration: its own and its migrants', which come
         // along its links
         let h_after: Vec<f64> = self
@@ -691,6 +702,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 links: links.clone(),
                 peer_h: links.iter().map(|l| h_after[l.peer]).collect(),
                 own_h: h_after[c],
+                senders: std::mem::take(&mut senders[c]),
             };
             down[child - kids.start].push((c as u32, topo));
         }

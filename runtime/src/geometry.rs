@@ -428,6 +428,10 @@ pub struct LinkNeed<const D: usize> {
     /// (−∞ for a migration path): the link is needed at any halo band `b` with
     /// [`within_band`]`(dist, b)`, so needs drawn for a wider band serve every narrower one.
     pub dist: f64,
+    /// Whether particles of `cell` go to `peer` (a migration path): the peer then awaits a
+    /// batch of migrants from `cell`, and from no cell that sends it none.
+    #[serde(default)]
+    pub migrates: bool,
 }
 
 /// Whether a need at bisector distance `dist` is within the halo band `band` (the halo-choice
@@ -585,6 +589,7 @@ impl<const D: usize> Candidates<D> {
                     set,
                     (me as u32, ic.cell as u32, offset_key(&ic.offset)),
                     f64::NEG_INFINITY,
+                    true,
                 );
             }
             for (b, ib) in self.imgs.iter().enumerate() {
@@ -594,6 +599,7 @@ impl<const D: usize> Candidates<D> {
                         set,
                         (ic.cell as u32, ib.cell as u32, offset_key(&(ib.offset - ic.offset))),
                         dist,
+                        false,
                     );
                 }
             }
@@ -601,12 +607,18 @@ impl<const D: usize> Candidates<D> {
     }
 }
 
-/// The needs found so far, `(cell, peer, offset)` with the smallest bisector distance.
-type NeedSet<const D: usize> = std::collections::BTreeMap<(u32, u32, [i64; D]), f64>;
+/// The needs found so far, `(cell, peer, offset)` with the smallest bisector distance and
+/// whether particles migrate along it.
+type NeedSet<const D: usize> = std::collections::BTreeMap<(u32, u32, [i64; D]), (f64, bool)>;
 
-/// Adds a need, keeping its smallest distance.
-fn note<const D: usize>(set: &mut NeedSet<D>, key: (u32, u32, [i64; D]), dist: f64) {
-    set.entry(key).and_modify(|d| *d = d.min(dist)).or_insert(dist);
+/// Adds a need, keeping its smallest distance (and the mark of a migration path).
+fn note<const D: usize>(set: &mut NeedSet<D>, key: (u32, u32, [i64; D]), dist: f64, migrates: bool) {
+    set.entry(key)
+        .and_modify(|(d, m)| {
+            *d = d.min(dist);
+            *m |= migrates;
+        })
+        .or_insert((dist, migrates));
 }
 
 /// [`link_needs`], with (`fast`) or without the per-cell candidate list (the per-particle grid
@@ -655,6 +667,7 @@ fn link_needs_with<const D: usize>(
                 &mut set,
                 (me as u32, c.cell as u32, offset_key(&c.offset)),
                 f64::NEG_INFINITY,
+                true,
             );
         }
         let dc = c.d2.sqrt();
@@ -673,6 +686,7 @@ fn link_needs_with<const D: usize>(
                     &mut set,
                     (c.cell as u32, b.cell as u32, offset_key(&(b.offset - c.offset))),
                     dist,
+                    false,
                 );
             }
         });
@@ -686,11 +700,12 @@ fn link_needs_with<const D: usize>(
     }
     let needs = set
         .into_iter()
-        .map(|((cell, peer, k), dist)| LinkNeed {
+        .map(|((cell, peer, k), (dist, migrates))| LinkNeed {
             cell,
             peer,
             offset: Vector::<D>::from_fn(|a, _| k[a] as f64),
             dist,
+            migrates,
         })
         .collect();
     (targets, needs)
@@ -1245,6 +1260,28 @@ mod tests {
                 needs.extend(n);
             }
             let links = links_from_needs(&moved, &needs, band, &d);
+            // the needs marked as migration paths are exactly the ways the particles leave by
+            // (the receivers await a batch along each, so a missing mark would lose migrants
+            // and a stray one hang a cell)
+            let marked: std::collections::BTreeSet<(u32, u32, [i64; 2])> = needs
+                .iter()
+                .filter(|n| n.migrates)
+                .map(|n| (n.cell, n.peer, offset_key(&n.offset)))
+                .collect();
+            let paths: std::collections::BTreeSet<(u32, u32, [i64; 2])> = targets
+                .iter()
+                .enumerate()
+                .flat_map(|(c, ts)| {
+                    ts.iter()
+                        .filter(move |t| !(t.cell == c && t.offset == Vector::<2>::zeros()))
+                        .map(move |t| (c as u32, t.cell as u32, offset_key(&t.offset)))
+                })
+                .collect();
+            assert!(
+                paths.iter().any(|p| p.0 != p.1),
+                "the moved generators take particles across"
+            );
+            assert_eq!(marked, paths);
             for (c, ts) in targets.iter().enumerate() {
                 for (t, x) in ts.iter().zip(&own[c]) {
                     let best = grid.nearest(x).expect("generators exist");

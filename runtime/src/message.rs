@@ -417,6 +417,10 @@ pub struct Topology<const D: usize> {
     /// step's list stale (the step is then redone as a rebuild step).
     #[serde(default)]
     pub own_h: f64,
+    /// The cells that send this cell migrants at this rebuild, ascending: it awaits one batch
+    /// from each (a peer with none for it sends nothing, so no cell waits on an empty batch).
+    #[serde(default)]
+    pub senders: Vec<u32>,
 }
 
 /// What a frame sent to the writer is for.
