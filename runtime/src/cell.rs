@@ -16,8 +16,8 @@
 //! Second order adds a gradient exchange: gradients_local → await state halos →
 //! gradients_external → send gradient halos → forces_local → await → forces_external.
 //!
-//! **Pipelined time step** (the scene's `method.pipelined_dt`): right after phase 1 the cell
-//! sends the coordinator an early report: its candidate for the next step from the predicted
+//! **Pipelined time step** (the scene's `method.pipelined_dt`): right after phase 1 (on a
+//! rebuild step, before its rounds) the cell sends the coordinator an early report: its candidate for the next step from the predicted
 //! state, the look-ahead skin test for that step, and whether this step's own pair list is
 //! already stale (the exact test after the drift). The coordinator decides the next command
 //! from those while the cells run phases 2–4, so a cell that finishes its step usually finds
@@ -780,7 +780,11 @@ where
             .update_state(&mut self.p)
             .map_err(|e| self.phys("state", e))?;
         self.book("kick-drift, state", Cat::Compute, t);
-        if self.pipelined && !initial && !redo {
+        // the pipelined early report: a rebuild step's before its rounds; a plain step's after
+        // its halos have left, so the neighbours get them first and the dt and skin tests run
+        // while the halos travel (the report is wanted only for the next step's command)
+        let report_early = self.pipelined && !initial && !redo;
+        if report_early && cmd.rebuild {
             self.early_report(cmd)?;
         }
 
@@ -828,6 +832,9 @@ where
                 self.deliver(self.links[l].peer, msg)?;
             }
             self.book("send halo state", Cat::Exchange, t);
+        }
+        if report_early && !cmd.rebuild {
+            self.early_report(cmd)?;
         }
         // a late rebuild's geometry leaves now (the positions are the step's final ones), so
         // its links round runs during the force pass; the smoothing lengths are bounded by
