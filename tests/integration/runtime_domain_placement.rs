@@ -155,13 +155,21 @@ fn domain_placed_cells_start_empty_change_nothing_and_are_pulled_into_the_matter
                     "only {filled} of {} empty cells got particles",
                     empty0.len()
                 );
+                // the work spreads: the share of own pairs (Σ pairs / (N · max pairs), what the
+                // compute share would be if time followed the pairs) rises from the first
+                // window to the last. Counted, not timed, so that one window slowed by a
+                // loaded machine cannot decide it (the emulated share of a window is timed).
+                let pair_share = |row: &csph_runtime::LoadRow| {
+                    let max = row.work.iter().map(|w| w[0]).fold(0.0, f64::max);
+                    row.work.iter().map(|w| w[0]).sum::<f64>() / (row.work.len() as f64 * max)
+                };
                 let last = par.load_rows.last().expect("balancing windows");
                 let first = par.load_rows.first().expect("balancing windows");
                 assert!(
-                    last.emulated_share > first.emulated_share,
-                    "compute share {} -> {}",
-                    first.emulated_share,
-                    last.emulated_share
+                    pair_share(last) > pair_share(first),
+                    "share of own pairs {} -> {}",
+                    pair_share(first),
+                    pair_share(last)
                 );
             }
         }
