@@ -17,11 +17,11 @@
 //! gradients_external → send gradient halos → forces_local → await → forces_external.
 //!
 //! **Pipelined time step** (the scene's `method.pipelined_dt`): right after phase 1 (on a
-//! rebuild step, before its rounds) the cell sends the coordinator an early report: its candidate for the next step from the predicted
-//! state, the look-ahead skin test for that step, and whether this step's own pair list is
-//! already stale (the exact test after the drift). The coordinator decides the next command
-//! from those while the cells run phases 2–4, so a cell that finishes its step usually finds
-//! the next command waiting: cells are held to each other's pace only through their halos,
+//! rebuild step, before its rounds) the cell sends the coordinator an early report: its
+//! candidate for the next step from the predicted state, the look-ahead skin test for that
+//! step, and whether this step's own pair list is already stale (the exact test after the
+//! drift). The coordinator decides the next command from those while the cells run phases
+//! 2–4, so a cell that finishes its step usually finds the next command waiting: cells are held to each other's pace only through their halos,
 //! not through a barrier over all cells. Before a plain step the cell keeps a copy of its
 //! state; when a command says the last step's list was stale somewhere, every cell restores
 //! that copy and takes the step again as a rebuild step (its messages tagged apart from the
@@ -1416,7 +1416,6 @@ where
             ));
         }
         let t = self.stamp();
-        let len = self.domain.length();
         let mut out: BTreeMap<usize, ParticleBatch<D>> = BTreeMap::new();
         let mut moves: Vec<(usize, usize, Vector<D>)> = Vec::new();
         // the particles that stay are compacted in place (most do), the leavers copied out
@@ -1433,7 +1432,7 @@ where
             let zero = Vector::<D>::zeros();
             for (i, target) in targets.iter().enumerate() {
                 let half = has_half.then(|| (&vh[i], rh[i], eh[i]));
-                let shift = target.offset.component_mul(&len);
+                let shift = target.shift(&self.domain);
                 let moved = target.cell != self.id || shift != zero;
                 if moved && !moves.iter().any(|(_, c, o)| *c == target.cell && *o == target.offset) {
                     // each way out is checked against the links when they come

@@ -451,6 +451,13 @@ pub struct Target<const D: usize> {
     pub offset: Vector<D>,
 }
 
+impl<const D: usize> Target<D> {
+    /// The shift `k ⊙ L` the particle loses on its way to the target (as [`Link::shift`]).
+    pub fn shift(&self, domain: &Domain<D>) -> Vector<D> {
+        self.offset.component_mul(&domain.length())
+    }
+}
+
 /// What the particles of cell `me` (positions `xs` in its frame) need from the new
 /// decomposition: each particle's target cell and the links that the migration and the
 /// halos will use. A particle `x` that goes to cell `c` (nearest image `g_c + k_c⊙L`) needs
