@@ -262,6 +262,7 @@ pub fn prepare<const D: usize>(
         skin: m.skin,
         pipelined_dt: m.pipelined_dt,
         skin_frame: m.skin_frame,
+        density: m.density,
     };
     let solids = resolve_solids(loaded, eos)?;
     if !solids.is_empty() {
@@ -269,6 +270,15 @@ pub fn prepare<const D: usize>(
     }
     let walls = scene_walls(scene, c_ref);
     for (k, w) in walls.iter().enumerate() {
+        let beyond = parts.x.iter().filter(|x| w.crossed(x)).count();
+        if beyond > 0 {
+            bail!(
+                "{origin}: walls.{k} (axis {}, position {:e}): {beyond} particles start on or beyond \
+                 the plane; a wall must bound the matter, not cut through it",
+                w.axis,
+                w.position
+            );
+        }
         let inside = parts
             .x
             .iter()
@@ -508,12 +518,25 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         output::write_damage_map(dir.root(), &snap)?;
         summary.write_json(dir.path("summary.json"))?;
     }
+    check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;
     tracing::info!(steps, wall_s, "run finished");
     Ok(RunOutcome {
         summary,
         snapshot: snap,
         validation,
     })
+}
+
+/// Fails a finished run whose total energy drifted by more than `limit` (relative): its
+/// outputs are written, but a run that went wrong never exits 0.
+pub fn check_energy_drift(origin: &str, drift: f64, limit: f64, steps: u64) -> Result<()> {
+    if !(drift.abs() <= limit) {
+        bail!(
+            "{origin}: run failed: the total energy drifted by {drift:e} over {steps} steps, more \
+             than output.max_energy_drift = {limit:e} (the outputs are kept)"
+        );
+    }
+    Ok(())
 }
 
 /// Resolves every material's EOS; errors name the file, the material and the key.

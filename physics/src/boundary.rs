@@ -113,8 +113,9 @@ pub struct Wall {
 }
 
 impl Wall {
+    /// Signed distance of `x` from the plane, positive on the matter side.
     #[inline]
-    fn distance<const D: usize>(&self, x: &Vector<D>) -> f64 {
+    pub fn distance<const D: usize>(&self, x: &Vector<D>) -> f64 {
         match self.side {
             WallSide::Min => x[self.axis] - self.position,
             WallSide::Max => self.position - x[self.axis],
@@ -154,17 +155,32 @@ impl Wall {
         self.strength * (q * q * q / 3.0 + d / self.range - 4.0 / 3.0)
     }
 
-    /// Largest stable step for a particle at `x` inside the barrier: a fraction of the local
-    /// oscillation period `2π/ω`, `ω² = |da/dd|`.
-    pub fn max_dt<const D: usize>(&self, x: &Vector<D>) -> f64 {
+    /// Largest stable step for a particle at `x` moving with `v`: inside the barrier a
+    /// fraction of the local oscillation period `2π/ω`, `ω² = |da/dd|`; anywhere, while it
+    /// moves towards the plane, the time it takes to reach it, `d/u` (the Courant number
+    /// then lets it cover only that fraction of its distance in one step, so no step can
+    /// carry a particle through the wall whatever its speed).
+    pub fn max_dt<const D: usize>(&self, x: &Vector<D>, v: &Vector<D>) -> f64 {
         let d = self.distance(x);
+        let approach = -self.normal_sign() * v[self.axis];
+        let reach = if approach > 0.0 && d > 0.0 {
+            d / approach
+        } else {
+            f64::INFINITY
+        };
         if d >= self.range {
-            return f64::INFINITY;
+            return reach;
         }
         let d = d.max(0.01 * self.range);
         let q = self.range / d;
         let stiffness = 4.0 * self.strength / (self.range * d) * q.powi(4);
-        1.0 / stiffness.sqrt()
+        reach.min(1.0 / stiffness.sqrt())
+    }
+
+    /// Whether a particle at `x` is on the plane or beyond it: it has crossed the wall.
+    #[inline]
+    pub fn crossed<const D: usize>(&self, x: &Vector<D>) -> bool {
+        !(self.distance(x) > 0.0)
     }
 
     /// Adds the barrier acceleration to `dvdt` for every particle in range; returns how many were pushed.

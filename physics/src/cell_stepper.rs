@@ -59,6 +59,7 @@ pub trait CellStepper<const D: usize>: Send {
     fn finish_gradients(&mut self, p: &mut Particles<D>);
     fn forces_local(&mut self, p: &mut Particles<D>);
     fn forces_external(&self, p: &mut Particles<D>, halo: &Halo<D>, pairs: &[[u32; 2]]);
+    fn finish_forces(&mut self, p: &mut Particles<D>);
     fn half_step(&self) -> (&[Vector<D>], &[f64], &[f64]);
     fn set_half_step(&mut self, v: Vec<Vector<D>>, rho: Vec<f64>, e: Vec<f64>);
     fn take_half_step(&mut self) -> (Vec<Vector<D>>, Vec<f64>, Vec<f64>);
@@ -179,6 +180,9 @@ where
     }
     fn forces_external(&self, p: &mut Particles<D>, halo: &Halo<D>, pairs: &[[u32; 2]]) {
         Stepper::forces_external(self, p, halo, pairs)
+    }
+    fn finish_forces(&mut self, p: &mut Particles<D>) {
+        Stepper::finish_forces(self, p)
     }
     fn half_step(&self) -> (&[Vector<D>], &[f64], &[f64]) {
         Stepper::half_step(self)

@@ -21,6 +21,7 @@
 
 use crate::Vector;
 use crate::boundary::{Domain, Wall};
+use crate::density::DensityUpdate;
 use crate::eos::{Eos, EosModel};
 use crate::error::PhysicsError;
 use crate::halo::Halo;
@@ -58,6 +59,8 @@ pub struct StepperConfig {
     pub pipelined_dt: bool,
     /// The frame the skin test measures displacements in ([`SkinFrame`]).
     pub skin_frame: SkinFrame,
+    /// How the density evolves ([`DensityUpdate`]).
+    pub density: DensityUpdate,
 }
 
 /// The frame in which the skin test measures how far particles have moved since the pair
@@ -197,7 +200,8 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         if eos.is_empty() {
             return Err(PhysicsError::Config("at least one material is needed".into()));
         }
-        let mats = scheme::MaterialTable::of(&eos);
+        let mut mats = scheme::MaterialTable::of(&eos);
+        mats.kernel_sums = config.density == DensityUpdate::KernelSum;
         Ok(Self {
             kernel,
             scheme,
@@ -457,6 +461,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             p.rho[i] = self.rho_half[i] + p.drhodt[i] * half;
             p.e[i] = self.e_half[i] + p.dedt[i] * half;
         }
+        self.anchor_density(p);
         if self.has_solids() {
             self.failures += solid::kick(&self.solids, p, &self.s_half, dt) as u64;
         }
@@ -483,6 +488,16 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             if !e.is_finite() || !p.x[i].iter().all(|c| c.is_finite()) || !p.v[i].iter().all(|c| c.is_finite()) {
                 return Err(bad(format!(
                     "non-finite state: x = {:?}, v = {:?}, e = {e:e}",
+                    p.x[i].as_slice(),
+                    p.v[i].as_slice()
+                )));
+            }
+            if let Some(k) = self.walls.iter().position(|w| w.crossed(&p.x[i])) {
+                let w = &self.walls[k];
+                return Err(bad(format!(
+                    "crossed wall {k} (axis {}, plane at {:e}): x = {:?}, v = {:?}",
+                    w.axis,
+                    w.position,
                     p.x[i].as_slice(),
                     p.v[i].as_slice()
                 )));
@@ -725,6 +740,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             self.gradients_local(p);
         }
         self.forces_local(p);
+        self.finish_forces(p);
     }
 
     /// Whether a step has a pre-pass before the force pass (and a runtime a gradient halo
@@ -807,6 +823,10 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         // consumed: the next force pass needs a new pre-pass
         self.prepass = Prepass::Stale;
         p.zero_rates();
+        if self.mats.kernel_sums {
+            let n = p.len();
+            p.kernel_sums.get_or_insert_with(Default::default).clear(n);
+        }
         scheme::forces_own(&self.kernel, &self.scheme, &self.mats, p, &self.pairs);
         scheme::forces_halo(
             &self.kernel,
@@ -824,6 +844,46 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// Adds the force contributions of an external halo.
     pub fn forces_external(&self, p: &mut Particles<D>, halo: &Halo<D>, pairs: &[[u32; 2]]) {
         scheme::forces_halo(&self.kernel, &self.scheme, &self.mats, p, halo, pairs);
+    }
+
+    /// Call once every force contribution (own pairs, images, external halos) is in, before
+    /// the kick: a particle without a kernel-sum calibration (the first force pass, or one
+    /// restored from a checkpoint that had none) takes it from its current state
+    /// ([`crate::density::calibration`]). No-op for the continuity update.
+    pub fn finish_forces(&mut self, p: &mut Particles<D>) {
+        let Some(sums) = p.kernel_sums.as_ref().filter(|_| self.mats.kernel_sums) else {
+            return;
+        };
+        let n = p.len();
+        let kappa = p.density_scale.get_or_insert_with(|| vec![f64::NAN; n]);
+        kappa.resize(n, f64::NAN);
+        for i in 0..n {
+            if kappa[i].is_nan() {
+                let (vol, w_self) = (p.m[i] / p.rho[i], self.kernel.w::<D>(0.0, p.h[i]));
+                let (number, shepard) = sums.of(i, w_self, vol);
+                let spread = sums.volume_spread(i, w_self, vol);
+                kappa[i] = crate::density::calibration(number, shepard, spread, p.m[i], p.rho[i]);
+            }
+        }
+    }
+
+    /// The end-of-step density of the kernel-sum update: a particle that follows the sum
+    /// takes its calibrated number density ([`crate::density::anchored`]), the others keep
+    /// the kick's (continuity) density.
+    fn anchor_density(&mut self, p: &mut Particles<D>) {
+        if !self.mats.kernel_sums {
+            return;
+        }
+        let (Some(sums), Some(kappa)) = (p.kernel_sums.as_ref(), p.density_scale.as_ref()) else {
+            return;
+        };
+        if sums.number.len() != p.rho.len() || kappa.len() != p.rho.len() {
+            return;
+        }
+        for i in 0..p.rho.len() {
+            let number = sums.number[i] + self.kernel.w::<D>(0.0, p.h[i]);
+            p.rho[i] = crate::density::anchored(number, kappa[i], p.m[i], p.rho[i]);
+        }
     }
 
     /// Largest stable step and the index of the particle that limits it.
@@ -851,7 +911,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 dt = dt.min(p.e[i] / -p.dedt[i]);
             }
             for w in &self.walls {
-                dt = dt.min(w.max_dt(&p.x[i]));
+                dt = dt.min(w.max_dt(&p.x[i], &p.v[i]));
             }
             let dt = cfl * dt;
             if dt < best.0 {

@@ -318,7 +318,7 @@ pub struct Particles<const D: usize> {
     pub v: Vec<Vector<D>>,
     /// Mass (constant).
     pub m: Vec<f64>,
-    /// Density (evolved by the continuity equation).
+    /// Density (evolved by the rate [`crate::density`] describes).
     pub rho: Vec<f64>,
     /// Specific internal energy.
     pub e: Vec<f64>,
@@ -343,6 +343,13 @@ pub struct Particles<const D: usize> {
     pub kcorr: Option<Vec<Matrix<D>>>,
     /// Solid block, only when the scene declares a strength or damage model.
     pub solid: Option<SolidFields<D>>,
+    /// Calibration `κ_i` of the kernel-sum density `ρ_i = κ_i m_i n_i` (see
+    /// [`crate::density`]; NaN until the first force pass sets it), only with that update.
+    /// State: it migrates and is checkpointed.
+    pub density_scale: Option<Vec<f64>>,
+    /// Kernel sums of the last force pass (scratch of the kernel-sum density update, see
+    /// [`crate::density`]; sized by the force pass, never migrated or checkpointed).
+    pub kernel_sums: Option<crate::density::KernelSums>,
 }
 
 impl<const D: usize> Particles<D> {
@@ -387,6 +394,9 @@ impl<const D: usize> Particles<D> {
         if let Some(l) = self.kcorr.as_mut() {
             l.push(Matrix::identity());
         }
+        if let Some(k) = self.density_scale.as_mut() {
+            k.push(f64::NAN);
+        }
         if let Some(sf) = self.solid.as_mut() {
             sf.push_state(&crate::strength::SolidState::default());
             if let Some(r) = sf.x_ref.last_mut() {
@@ -429,6 +439,9 @@ impl<const D: usize> Particles<D> {
         }
         if let Some(l) = self.kcorr.as_mut() {
             op.col(l);
+        }
+        if let Some(k) = self.density_scale.as_mut() {
+            op.col(k);
         }
         if let Some(sf) = self.solid.as_mut() {
             sf.each_column(op);

@@ -62,6 +62,7 @@ fn stepper<const D: usize, K: Kernel, S: PairScheme<D>>(k: K, s: S, periodic: bo
             skin: 0.2,
             pipelined_dt: false,
             skin_frame: Default::default(),
+            density: Default::default(),
         },
         eos,
         domain,

@@ -49,6 +49,7 @@ fn run(frame: SkinFrame, flight: Vector<2>) -> u64 {
         skin: 0.4,
         pipelined_dt: false,
         skin_frame: frame,
+        density: Default::default(),
     };
     let mut st = Stepper::new(
         CubicSpline,

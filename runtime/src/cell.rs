@@ -912,6 +912,7 @@ where
                 self.stepper
                     .forces_external(&mut self.p, &self.halos[l], &self.halo_pairs[l]);
             }
+            self.stepper.finish_forces(&mut self.p);
         }
         if !initial {
             self.stepper.kick(&mut self.p, dt);

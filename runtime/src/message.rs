@@ -66,6 +66,11 @@ pub struct ParticleBatch<const D: usize> {
     /// e½ (migration only).
     #[serde(with = "csph_physics::columns")]
     pub e_half: Vec<f64>,
+    /// Kernel-sum density calibration κ (scenes with the kernel-sum density update; empty
+    /// otherwise).
+    #[serde(default)]
+    #[serde(with = "csph_physics::columns")]
+    pub density_scale: Vec<f64>,
     /// Solid block (scenes with strength or damage models; `None` otherwise).
     #[serde(default)]
     pub solid: Option<SolidFields<D>>,
@@ -106,6 +111,9 @@ impl<const D: usize> ParticleBatch<D> {
             self.v_half.push(*v);
             self.rho_half.push(r);
             self.e_half.push(e);
+        }
+        if let Some(k) = p.density_scale.as_ref() {
+            self.density_scale.push(k[i]);
         }
         if let Some(sf) = p.solid.as_ref() {
             self.solid.get_or_insert_with(SolidFields::default).push_copy(sf, i);
@@ -162,6 +170,12 @@ impl<const D: usize> ParticleBatch<D> {
         p.drhodt[j] = self.drhodt[k];
         p.dedt[j] = self.dedt[k];
         p.vsig[j] = self.vsig[k];
+        if let Some(&kappa) = self.density_scale.get(k) {
+            let n = p.len();
+            let col = p.density_scale.get_or_insert_with(|| vec![f64::NAN; n]);
+            col.resize(n, f64::NAN);
+            col[j] = kappa;
+        }
         if let (Some(from), Some(to)) = (self.solid.as_ref(), p.solid.as_mut()) {
             to.set_last_from(from, k);
         }
@@ -191,6 +205,7 @@ impl<const D: usize> ParticleBatch<D> {
         self.v_half.extend_from_slice(&other.v_half);
         self.rho_half.extend_from_slice(&other.rho_half);
         self.e_half.extend_from_slice(&other.e_half);
+        self.density_scale.extend_from_slice(&other.density_scale);
         if let Some(o) = other.solid.as_ref() {
             let sf = self.solid.get_or_insert_with(SolidFields::default);
             for i in 0..o.len() {

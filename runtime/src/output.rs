@@ -189,6 +189,9 @@ pub fn merge<const D: usize>(frames: Vec<Frame<D>>, domain: &Domain<D>) -> Merge
         sorted.drhodt.push(all.drhodt[i]);
         sorted.dedt.push(all.dedt[i]);
         sorted.vsig.push(all.vsig[i]);
+        if let Some(&k) = all.density_scale.get(i) {
+            sorted.density_scale.push(k);
+        }
         if let Some(sf) = all.solid.as_ref() {
             sorted
                 .solid

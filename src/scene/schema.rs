@@ -300,6 +300,12 @@ pub struct Method {
     /// "moving".
     #[serde(default)]
     pub skin_frame: SkinFrame,
+    /// How the density evolves: "continuity" (default: the contact continuity equation,
+    /// Parshikov & Medin's form) or "kernel_sum" (a particle that starts in uniform matter
+    /// keeps a calibrated kernel number density, so shocked states follow the particle
+    /// spacing; the others keep the continuity equation; see `csph_physics::density`).
+    #[serde(default)]
+    pub density: DensityUpdate,
 }
 
 /// Keys of `[method]` used by csph only.
@@ -355,6 +361,7 @@ impl Default for Method {
             stretch_kernel: StretchKernel::Spherical,
             pipelined_dt: false,
             skin_frame: SkinFrame::Moving,
+            density: DensityUpdate::Continuity,
         }
     }
 }
@@ -462,7 +469,7 @@ pub struct Lattice {
 // syntax); `check_eos` below validates EosSpec's fields with line numbers.
 // ------------------------------------------------------------------------------------------
 
-pub use csph_physics::{eos::EosSpec, kernel::KernelKind, scheme::Limiter, stepper::SkinFrame};
+pub use csph_physics::{density::DensityUpdate, eos::EosSpec, kernel::KernelKind, scheme::Limiter, stepper::SkinFrame};
 
 /// Shape checks of an EOS table: a preset, or every parameter; explicit values next to a
 /// preset adjust it. Preset names are checked when the EOS is built.
@@ -914,6 +921,15 @@ pub struct Output {
     /// Final particle CSV; default true.
     #[serde(default = "yes")]
     pub final_csv: bool,
+    /// Largest relative drift of the total energy (kinetic + internal + the walls'
+    /// potential) a run may end with; above it the run fails (non-zero exit, its outputs
+    /// and summary kept); default 0.05; > 0.
+    #[serde(default = "default_max_energy_drift")]
+    pub max_energy_drift: f64,
+}
+
+fn default_max_energy_drift() -> f64 {
+    0.05
 }
 
 impl Default for Output {
@@ -922,6 +938,7 @@ impl Default for Output {
             snapshot_every: 0.0,
             profiles: true,
             final_csv: true,
+            max_energy_drift: default_max_energy_drift(),
         }
     }
 }
@@ -1411,6 +1428,7 @@ impl Scene {
 
         // Output.
         c.non_negative("output.snapshot_every", self.output.snapshot_every)?;
+        c.positive("output.max_energy_drift", self.output.max_energy_drift)?;
 
         // Exact solution.
         if let Some(exact) = &self.exact {

@@ -14,6 +14,7 @@
 mod common;
 
 mod cli_errors;
+mod physics_shocks;
 mod physics_validation;
 mod runtime_checkpoint;
 mod runtime_domain_placement;

@@ -72,6 +72,9 @@ pub struct MaterialTable {
     /// η of the density-sized smoothing length the deformation-gradient fit weights with
     /// (0: the pairs' own smoothing lengths; set for the anisotropic kernel).
     pub fit_eta: f64,
+    /// Whether the force pass accumulates the kernel sums of the kernel-sum density update
+    /// ([`crate::density`]) into [`Particles::kernel_sums`].
+    pub kernel_sums: bool,
 }
 
 impl MaterialTable {
@@ -90,6 +93,7 @@ impl MaterialTable {
             stretch_h_cap: 1.0,
             stretch_anisotropic: false,
             fit_eta: 0.0,
+            kernel_sums: false,
         }
     }
 
@@ -308,6 +312,13 @@ fn pair_geometry_of<const D: usize, K: Kernel>(
     }
 }
 
+/// The kernel value of a pair for the kernel sums of the density update: the spherical
+/// kernel at the pair smoothing length (whatever kernel shape the forces use).
+#[inline(always)]
+pub(crate) fn kernel_sum_value<const D: usize, K: Kernel>(kernel: &K, r: f64, h_ij: f64) -> f64 {
+    kernel.w::<D>(r, h_ij)
+}
+
 /// The kernel gradient a scheme uses: raw, or corrected with the pair-averaged matrices.
 #[inline(always)]
 fn scheme_gradient<const D: usize>(
@@ -338,6 +349,7 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
+    let mut sums = parts.kernel_sums.take();
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
         let Some((dx, r, inv_r, grad_w, h_ij)) =
@@ -359,7 +371,13 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
         drhodt[j] += out.drho_j * mi;
         vsig[i] = vsig[i].max(out.vsig);
         vsig[j] = vsig[j].max(out.vsig);
+        if let Some(ks) = sums.as_mut() {
+            let w = kernel_sum_value::<D, K>(kernel, r, h_ij);
+            ks.add(i, w, mj / parts.rho[j]);
+            ks.add(j, w, mi / parts.rho[i]);
+        }
     }
+    parts.kernel_sums = sums;
     parts.dvdt = dvdt;
     parts.drhodt = drhodt;
     parts.dedt = dedt;
@@ -382,6 +400,7 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
+    let mut sums = parts.kernel_sums.take();
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let Some((dx, r, inv_r, grad_w, h_ij)) = pair_geometry(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k])
@@ -402,7 +421,12 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
         dedt[i] += out.de_i * mk;
         drhodt[i] += out.drho_i * mk;
         vsig[i] = vsig[i].max(out.vsig);
+        if let Some(ks) = sums.as_mut() {
+            let w = kernel_sum_value::<D, K>(kernel, r, h_ij);
+            ks.add(i, w, mk / halo.rho[k]);
+        }
     }
+    parts.kernel_sums = sums;
     parts.dvdt = dvdt;
     parts.drhodt = drhodt;
     parts.dedt = dedt;

@@ -491,6 +491,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
+    let mut sums = parts.kernel_sums.take();
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
         let tensors = (kh.map(|k| &k[i]), kh.map(|k| &k[j]));
@@ -515,6 +516,13 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         } else {
             None
         };
+        // every pair in the support counts in the kernel sums, cut or not (a function of the
+        // positions)
+        if let Some(ks) = sums.as_mut() {
+            let w = super::kernel_sum_value::<D, K>(kernel, r, h_ij);
+            ks.add(i, w, parts.m[j] / parts.rho[j]);
+            ks.add(j, w, parts.m[i] / parts.rho[i]);
+        }
         let Some(out) = solid_pair(scheme, si, sj, &s2[i], &s2[j], cut, &dx, r, inv_r, &g, art, hourglass) else {
             continue;
         };
@@ -530,6 +538,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         vsig[i] = vsig[i].max(out.vsig);
         vsig[j] = vsig[j].max(out.vsig);
     }
+    parts.kernel_sums = sums;
     parts.dvdt = dvdt;
     parts.drhodt = drhodt;
     parts.dedt = dedt;
@@ -577,6 +586,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         && halo.x_ref.len() == halo.len()
         && halo.f_def.len() == halo.len();
     let kh = crate::store::full_column(&sf.kernel_h, parts.len());
+    let mut sums = parts.kernel_sums.take();
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let tensors = (kh.map(|t| &t[i]), halo.kernel_h.get(k));
@@ -607,6 +617,10 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         } else {
             None
         };
+        if let Some(ks) = sums.as_mut() {
+            let w = super::kernel_sum_value::<D, K>(kernel, r, h_ij);
+            ks.add(i, w, halo.m[k] / halo.rho[k]);
+        }
         let Some(out) = solid_pair(scheme, si, sk, &s2[i], s_k, cut, &dx, r, inv_r, &g, art, hourglass) else {
             continue;
         };
@@ -617,6 +631,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         sf.lv[i] += out.lv_i * mk;
         vsig[i] = vsig[i].max(out.vsig);
     }
+    parts.kernel_sums = sums;
     parts.dvdt = dvdt;
     parts.drhodt = drhodt;
     parts.dedt = dedt;

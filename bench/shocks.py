@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Shocked states against exact solutions, per particle (issue 26): Sod, Toro 3, the wall
+shock (planar Noh), tin on a wall and LeBlanc at three or four resolutions, for each density
+update (method.density = kernel_sum | continuity).
+
+    python3 bench/shocks.py [--bin target/release/csph] [--only sod,toro3] [--modes kernel_sum]
+
+Per case it prints: the per-particle mean error of the shocked plateau (signed, %), the
+per-particle L1(rho) in the window and L1*n (n: particles per unit length of the left state),
+the energy drift and the wall time. Plain Python (no numpy)."""
+import argparse, csv, json, math, os, subprocess, sys, tempfile
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from riemann_exact import solve, sample  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run(binary, scene, out, sets):
+    cmd = [binary, "run", os.path.join(ROOT, "inputs", scene), "--out", out, "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        return None, r.stderr.strip().splitlines()[-1:] or ["failed"]
+    with open(os.path.join(out, "summary.json")) as fh:
+        return json.load(fh), None
+
+
+def rows_of(out):
+    with open(os.path.join(out, "final.csv")) as fh:
+        return list(csv.DictReader(fh))
+
+
+def riemann_case(rows, g, L, R, t, x0, win, nleft):
+    ps, us, cl, cr = solve(g, L, R)
+    pts = [(float(r["x"]), float(r["rho"])) for r in rows]
+    errs = [abs(rho - sample(g, L, R, ps, us, cl, cr, (x - x0) / t)[0]) for x, rho in pts if abs(x - x0) <= win]
+    q = (g - 1) / (g + 1)
+    rr, ur, pr = R
+    rs = rr * (ps / pr + q) / (q * ps / pr + 1)
+    sr = ur + cr * math.sqrt((g + 1) / (2 * g) * ps / pr + (g - 1) / (2 * g))
+    a, b = x0 + us * t, x0 + sr * t
+    a, b = a + 0.25 * (b - a), b - 0.25 * (b - a)
+    shell = [rho for x, rho in pts if a < x < b]
+    l1 = sum(errs) / len(errs)
+    return sum(shell) / len(shell) / rs - 1, l1, l1 * nleft
+
+
+CASES = {
+    # name: (scene, spacings, analysis)
+    "sod": ("sod.toml", [0.0025, 0.00125, 0.000625, 0.0003125],
+            lambda rows, s: riemann_case(rows, 1.4, (1, 0, 1), (0.125, 0, 0.1), 0.2, 0.0, 0.4, 1 / s)),
+    "toro3": ("toro3.toml", [0.0025, 0.00125, 0.000625],
+              lambda rows, s: riemann_case(rows, 1.4, (1, 0, 1000), (1, 0, 0.01), 0.012, 0.0, 0.4, 1 / s)),
+    "leblanc": ("leblanc.toml", [0.01, 0.005, 0.0025],
+                lambda rows, s: riemann_case(rows, 5 / 3, (1, 0, 2 / 30), (1e-3, 0, 2 / 3 * 1e-7), 6.0, 3.0, 4.0, 1 / s)),
+    "wall_shock": ("wall_shock.toml", [0.0025, 0.00125, 0.000625], None),
+    "tin_wall": ("tin_wall.toml", [2e-6, 1e-6, 5e-7], None),
+}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "csph"))
+    ap.add_argument("--only", default=",".join(CASES))
+    ap.add_argument("--modes", default="kernel_sum,continuity")
+    a = ap.parse_args()
+    print("| case | density | spacing | plateau error | L1(rho) | L1*n | energy drift | wall s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in a.only.split(","):
+        scene, spacings, analyse = CASES[name]
+        for mode in a.modes.split(","):
+            for s in spacings:
+                with tempfile.TemporaryDirectory() as out:
+                    summ, err = run(a.bin, scene, out, [f"lattice.spacing={s}", f"method.density={mode}"])
+                    if summ is None:
+                        print(f"| {name} | {mode} | {s:g} | failed: {err[0]} | | | | |")
+                        continue
+                    rows = rows_of(out)
+                    if name == "wall_shock":
+                        sel = [float(r["rho"]) for r in rows if 0.05 < float(r["x"]) < 0.15]
+                        plateau, l1, l1n = sum(sel) / len(sel) / 4.0 - 1, float("nan"), float("nan")
+                    elif name == "tin_wall":
+                        v = summ["validation"]
+                        plateau, l1, l1n = v["mean_p"] / v["exact_p"] - 1, v["l1_rho"], float("nan")
+                    else:
+                        plateau, l1, l1n = analyse(rows, s)
+                    print(f"| {name} | {mode} | {s:g} | {plateau * 100:+.3f} % | {l1:.3e} | {l1n:.2f} "
+                          f"| {summ['energy_drift']:.1e} | {summ['wall_s']:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

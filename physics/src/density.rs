@@ -1,0 +1,174 @@
+//! How a particle's density evolves: the contact continuity equation, or a calibrated
+//! kernel number-density sum.
+//!
+//! **Why not the continuity equation alone.** CSPH's continuity equation (Parshikov & Medin,
+//! J. Comput. Phys. 180 (2002) 358, eq. 2.7) and its energy equation are driven by the same
+//! pair work `(v_i − v*)·G_ij`, and in smooth flow the density it integrates agrees with the
+//! density the particles' spacing implies. Through a shock it does not: the contact velocity
+//! `u*` carries the Riemann solver's dissipation, which acts on the density as a diffusion
+//! whose weight `1/Z` (the pair impedance) changes across the shock, and its integral over
+//! the shock's passage leaves a density offset of fixed relative size — in particle units a
+//! shock always looks the same, so the offset does not shrink with resolution. Measured on
+//! Sod's shocked plateau, the spacing density `m/Δx` is right (+0.04 %) and so is the
+//! internal energy (+0.004 %), but the continuity density is −1.75 % at every resolution,
+//! and the pressure with it. Integrating the particle velocities instead of `u*` (the
+//! classic `Σ V_j (v_i − v_j)·G`) overshoots by +2.7 %: no local divergence estimate is
+//! the exact time derivative of a function of the positions, so each leaves its own
+//! shock offset.
+//!
+//! **The kernel sum.** The number density `n_i = Σ_j W(r_ij, h_ij)` (self term included)
+//! is a function of the positions. A particle that follows it has, at the end of every step,
+//!
+//! ```text
+//! ρ_i = κ_i m_i n_i,        κ_i = ρ_i(0) / (m_i n_i(0))  fixed for the run,
+//! ```
+//!
+//! so a particle that crosses a shock ends with `ρ_2/ρ_1 = n_2/n_1`, the spacing ratio up to
+//! the change of the kernel sum's lattice error (a function of `h/Δx`, the same before and
+//! after an isotropic compression, and exactly so in 1D), and the initial state is kept
+//! exactly whatever the lattice. The number-density form (Hu & Adams, J. Comput. Phys. 213
+//! (2006) 844) keeps interfaces between materials of very different particle masses sharp.
+//! The continuity equation still gives the rate `dρ/dt` that predicts the mid-step and
+//! end-of-step states on which the forces are evaluated; only the end-of-step density is
+//! re-anchored, so an error of the sum (its dependence on `h` at fixed positions) stays local
+//! and never accumulates. Integrating the kernel sum's rate `Σ_j (v_i − v_j)·∇_i W_ij / n_i`
+//! instead, without its `∂W/∂h` term, was tried: it drifts from the sum through the shock
+//! (+2.6 % on Sod).
+//!
+//! **Who follows it.** A kernel sum is only a density where the kernel is full and the
+//! matter in it uniform. Near a free surface or a wall the sum is short of neighbours, and
+//! following it would turn the closing of a gap (an impact) or the opening of one into a
+//! density change; across a discontinuity of the initial lattice (Sod's 8:1 spacing jump)
+//! it smooths, and `κ` calibrated on the initial smoothing is wrong once the flow changes
+//! the jump. So the choice is made once, at the first force pass, from the Shepard sum
+//! `Γ_i = Σ_j (m_j/ρ_j) W_ij` (1 in a uniform interior, 0.5–0.8 at a surface) and the
+//! relative spread of the volumes `m_j/ρ_j` in the kernel: a particle with either departing
+//! by more than [`UNIFORM_START`] follows the continuity equation for the whole run, every
+//! other particle the kernel sum. Measured alternatives that switch in time (by `Γ`, by
+//! the volume spread, by a compression indicator) all leak continuity into part of the
+//! shock and ratchet between the two densities: on Toro's test 3 they leave −8 % to +0.8 %
+//! on the shocked shell, against −0.01 % for the sum. Mass, momentum and energy exchange
+//! are untouched: the pair rates stay antisymmetric, so the conservation properties of the
+//! scheme do not depend on the density update.
+
+use serde::{Deserialize, Serialize};
+
+/// How the density of every particle evolves (`method.density`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DensityUpdate {
+    /// The contact continuity equation alone (Parshikov & Medin 2002).
+    #[default]
+    Continuity,
+    /// The kernel number-density sum, calibrated per particle at the start, for particles
+    /// that start in uniform matter; the continuity equation for the others (module docs).
+    KernelSum,
+}
+
+/// Largest departure `|Γ − 1|` of the initial Shepard sum, and largest relative spread of
+/// the initial volumes in the kernel, of a particle that follows the kernel sum: one with
+/// more starts within a kernel's reach of a free surface, a wall or a discontinuity of the
+/// initial lattice, and follows the continuity equation for the whole run.
+pub const UNIFORM_START: f64 = 0.05;
+
+/// Whether a particle whose initial kernel has the Shepard sum `shepard` and the relative
+/// volume spread `spread` follows the kernel sum (module docs).
+#[inline]
+pub fn follows_kernel_sum(shepard: f64, spread: f64) -> bool {
+    (shepard - 1.0).abs() <= UNIFORM_START && spread <= UNIFORM_START
+}
+
+/// Per-particle sums of one force pass, accumulated pair by pair (scratch: sized and cleared
+/// with the rates, read once all pairs are in).
+#[derive(Clone, Debug, Default)]
+pub struct KernelSums {
+    /// `Σ_j W_ij` over the pairs (the self term is added at the end).
+    pub number: Vec<f64>,
+    /// `Σ_j (m_j/ρ_j) W_ij` over the pairs.
+    pub shepard: Vec<f64>,
+    /// `Σ_j (m_j/ρ_j)² W_ij` over the pairs.
+    pub volume_sq: Vec<f64>,
+}
+
+impl KernelSums {
+    /// Sized for `n` particles, every sum zero.
+    pub fn clear(&mut self, n: usize) {
+        for col in [&mut self.number, &mut self.shepard, &mut self.volume_sq] {
+            col.clear();
+            col.resize(n, 0.0);
+        }
+    }
+
+    /// Adds the pair (i, j) to i's sums: kernel value `w` and the partner's volume
+    /// `vol_j = m_j/ρ_j`.
+    #[inline(always)]
+    pub fn add(&mut self, i: usize, w: f64, vol_j: f64) {
+        self.number[i] += w;
+        self.shepard[i] += vol_j * w;
+        self.volume_sq[i] += vol_j * vol_j * w;
+    }
+
+    /// Relative spread (kernel-weighted standard deviation over the mean) of the volumes in
+    /// the kernel of particle `i`, the self term included.
+    #[inline]
+    pub fn volume_spread(&self, i: usize, w_self: f64, vol_i: f64) -> f64 {
+        let n = self.number[i] + w_self;
+        let s1 = self.shepard[i] + vol_i * w_self;
+        let s2 = self.volume_sq[i] + vol_i * vol_i * w_self;
+        ((n * s2 / (s1 * s1)) - 1.0).max(0.0).sqrt()
+    }
+
+    /// `(n_i, Γ_i)` of particle `i`, the self term `w_self = W(0, h_i)` added.
+    #[inline]
+    pub fn of(&self, i: usize, w_self: f64, vol_i: f64) -> (f64, f64) {
+        (self.number[i] + w_self, self.shepard[i] + vol_i * w_self)
+    }
+}
+
+/// The initial calibration `κ_i` of a particle from its first kernel sums: `ρ_i/(m_i n_i)`
+/// when it follows the kernel sum, 0 when it follows the continuity equation.
+#[inline]
+pub fn calibration(number: f64, shepard: f64, spread: f64, mass: f64, rho: f64) -> f64 {
+    if follows_kernel_sum(shepard, spread) && number > 0.0 {
+        rho / (mass * number)
+    } else {
+        0.0
+    }
+}
+
+/// The end-of-step density of a particle with calibration `κ` (0: continuity) and number
+/// density `n`, given its density from the continuity equation (module docs).
+#[inline]
+pub fn anchored(number: f64, kappa: f64, mass: f64, rho_continuity: f64) -> f64 {
+    if kappa > 0.0 {
+        kappa * mass * number
+    } else {
+        rho_continuity
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_uniform_starts_follow_the_kernel_sum() {
+        assert!(follows_kernel_sum(1.002, 0.0));
+        assert!(!follows_kernel_sum(0.7, 0.0)); // a free surface or a wall
+        assert!(!follows_kernel_sum(1.2, 0.3)); // the dense side of a contact
+        assert!(!follows_kernel_sum(1.0, 0.5)); // volumes that differ across the kernel
+        assert_eq!(calibration(2.0, 1.0, 0.0, 0.5, 1.0), 1.0);
+        assert_eq!(calibration(2.0, 0.6, 0.0, 0.5, 1.0), 0.0);
+    }
+
+    #[test]
+    fn volume_spread_is_zero_for_equal_volumes() {
+        let mut s = KernelSums::default();
+        s.clear(1);
+        s.add(0, 0.5, 2.0);
+        s.add(0, 0.25, 2.0);
+        assert!(s.volume_spread(0, 1.0, 2.0) < 1e-12);
+        s.add(0, 0.25, 4.0);
+        assert!(s.volume_spread(0, 1.0, 2.0) > 0.1);
+    }
+}

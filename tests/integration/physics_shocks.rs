@@ -1,0 +1,105 @@
+//! Shocked states per particle (issue 26): the kernel-sum density against the exact
+//! solutions, and walls that cannot be crossed. Bounds come from `python3 bench/shocks.py`
+//! (BENCHMARKS.md, "Shocked states"), with room for round-off-level changes.
+
+use crate::common::run_bundled as run;
+use csph::run::{RunOptions, run_loaded};
+use csph::scene::load_scene;
+use std::path::Path;
+
+/// Signed mean relative error of the density over the particles in `(a, b)`.
+fn plateau_error(o: &csph::run::RunOutcome, (a, b): (f64, f64), exact: f64) -> f64 {
+    let rho = &o
+        .snapshot
+        .scalars
+        .iter()
+        .find(|(n, _)| n == "rho")
+        .expect("rho column")
+        .1;
+    let sel: Vec<f64> = o
+        .snapshot
+        .x
+        .iter()
+        .zip(rho.iter())
+        .filter(|(x, _)| x[0] > a && x[0] < b)
+        .map(|(_, r)| *r)
+        .collect();
+    assert!(sel.len() > 5, "only {} particles in ({a}, {b})", sel.len());
+    sel.iter().sum::<f64>() / sel.len() as f64 / exact - 1.0
+}
+
+/// Sod's shocked plateau (exact ρ = 0.265574, the middle half between the contact at
+/// x = 0.18549 and the shock at x = 0.35043): the continuity density is 1.8–2.0 % low at
+/// every resolution (measured), the kernel sum within 0.2 % and falling (−0.16 %, +0.006 %).
+#[test]
+fn sod_plateau_follows_the_spacing_with_the_kernel_sum() {
+    let window = (0.22673, 0.30919);
+    for (dx, bound) in [("0.0025", 0.003), ("0.00125", 0.001)] {
+        let s = format!("lattice.spacing={dx}");
+        let sum = run("sod.toml", &[&s, "method.density=\"kernel_sum\""]);
+        let cont = run("sod.toml", &[&s, "method.density=\"continuity\""]);
+        let (e_sum, e_cont) = (
+            plateau_error(&sum, window, 0.265574),
+            plateau_error(&cont, window, 0.265574),
+        );
+        assert!(e_sum.abs() < bound, "kernel sum at {dx}: plateau error {e_sum:e}");
+        assert!(
+            e_cont < -0.015,
+            "continuity at {dx}: plateau error {e_cont:e} (the known bias)"
+        );
+    }
+}
+
+/// Toro's test 3 (exact shell ρ = 5.99924, Toro 2009 Table 4.2): continuity −4.35 % at every
+/// resolution, the kernel sum −0.013 % and −0.009 % (measured).
+#[test]
+fn toro3_shell_follows_the_spacing_with_the_kernel_sum() {
+    // contact at u* t = 0.23517, shock at 23.5175 x 0.012 = 0.28221: the middle half
+    let window = (0.24693, 0.27045);
+    for dx in ["0.0025", "0.00125"] {
+        let s = format!("lattice.spacing={dx}");
+        let o = run("toro3.toml", &[&s, "method.density=\"kernel_sum\""]);
+        let e = plateau_error(&o, window, 5.99924);
+        assert!(e.abs() < 1e-3, "toro3 at {dx}: shell error {e:e}");
+    }
+}
+
+/// Cold gas (Mach ~775) onto a wall: ρ = 4 behind the shock; continuity −5.67 %, the kernel
+/// sum −0.008 % (measured); no particle crosses the wall (the run would fail).
+#[test]
+fn wall_shock_plateau_with_the_kernel_sum() {
+    let o = run("wall_shock.toml", &["method.density=\"kernel_sum\""]);
+    let e = plateau_error(&o, (0.05, 0.15), 4.0);
+    assert!(e.abs() < 1e-3, "wall shock plateau error {e:e}");
+    assert!(o.snapshot.x.iter().all(|x| x[0] > 0.0), "a particle crossed the wall");
+}
+
+fn run_result(scene: &str, overrides: &[&str]) -> anyhow::Result<csph::run::RunOutcome> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs").join(scene);
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let loaded = load_scene(&path, &overrides)?;
+    run_loaded(
+        &loaded,
+        &RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+    )
+}
+
+/// A wall placed inside the matter is a scene error naming the wall.
+#[test]
+fn a_wall_inside_matter_is_refused() {
+    let err = run_result("wall_shock.toml", &["walls.0.position=0.5"]).expect_err("a wall at x = 0.5 cuts the gas");
+    let msg = format!("{err:#}");
+    assert!(msg.contains("walls.0") && msg.contains("beyond"), "{msg}");
+}
+
+/// A run whose total energy drifts past `output.max_energy_drift` fails (Sod drifts by
+/// ~9e-6 at this spacing: a limit of 1e-9 must trip, the default 0.05 must not).
+#[test]
+fn an_energy_drift_above_the_limit_fails_the_run() {
+    let err = run_result("sod.toml", &["output.max_energy_drift=1e-9"]).expect_err("drift 9e-6 > 1e-9");
+    assert!(format!("{err:#}").contains("max_energy_drift"), "{err:#}");
+    run_result("sod.toml", &[]).expect("the default limit passes Sod");
+}
