@@ -530,7 +530,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
 /// Fails a finished run whose total energy drifted by more than `limit` (relative): its
 /// outputs are written, but a run that went wrong never exits 0.
 pub fn check_energy_drift(origin: &str, drift: f64, limit: f64, steps: u64) -> Result<()> {
-    if !(drift.abs() <= limit) {
+    if drift.is_nan() || drift.abs() > limit {
         bail!(
             "{origin}: run failed: the total energy drifted by {drift:e} over {steps} steps, more \
              than output.max_energy_drift = {limit:e} (the outputs are kept)"

@@ -180,7 +180,8 @@ impl Wall {
     /// Whether a particle at `x` is on the plane or beyond it: it has crossed the wall.
     #[inline]
     pub fn crossed<const D: usize>(&self, x: &Vector<D>) -> bool {
-        !(self.distance(x) > 0.0)
+        let d = self.distance(x);
+        d <= 0.0 || d.is_nan()
     }
 
     /// Adds the barrier acceleration to `dvdt` for every particle in range; returns how many were pushed.

@@ -857,12 +857,12 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         let n = p.len();
         let kappa = p.density_scale.get_or_insert_with(|| vec![f64::NAN; n]);
         kappa.resize(n, f64::NAN);
-        for i in 0..n {
-            if kappa[i].is_nan() {
+        for (i, k) in kappa.iter_mut().enumerate() {
+            if k.is_nan() {
                 let (vol, w_self) = (p.m[i] / p.rho[i], self.kernel.w::<D>(0.0, p.h[i]));
                 let (number, shepard) = sums.of(i, w_self, vol);
                 let spread = sums.volume_spread(i, w_self, vol);
-                kappa[i] = crate::density::calibration(number, shepard, spread, p.m[i], p.rho[i]);
+                *k = crate::density::calibration(number, shepard, spread, p.m[i], p.rho[i]);
             }
         }
     }
@@ -880,9 +880,9 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         if sums.number.len() != p.rho.len() || kappa.len() != p.rho.len() {
             return;
         }
-        for i in 0..p.rho.len() {
+        for (i, &k) in kappa.iter().enumerate() {
             let number = sums.number[i] + self.kernel.w::<D>(0.0, p.h[i]);
-            p.rho[i] = crate::density::anchored(number, kappa[i], p.m[i], p.rho[i]);
+            p.rho[i] = crate::density::anchored(number, k, p.m[i], p.rho[i]);
         }
     }
 
