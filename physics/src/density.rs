@@ -44,7 +44,11 @@
 //! `Γ_i = Σ_j (m_j/ρ_j) W_ij` (1 in a uniform interior, 0.5–0.8 at a surface) and the
 //! relative spread of the volumes `m_j/ρ_j` in the kernel: a particle with either departing
 //! by more than [`UNIFORM_START`] follows the continuity equation for the whole run, every
-//! other particle the kernel sum. Measured alternatives that switch in time (by `Γ`, by
+//! other particle the kernel sum, until it is pulled (`p < −10⁻³ ρc²`: in tension a
+//! kernel-sum density clumps, the tensile instability of summation SPH; al_spall's flyer
+//! then amplified round-off by 10¹⁰ in 10⁻⁷ s) or fails (a solid's damage law: a crack or a
+//! spall plane opens in its kernel), from when on it keeps the continuity equation for good
+//! (a one-way switch cannot ratchet). Measured alternatives that switch in time (by `Γ`, by
 //! the volume spread, by a compression indicator) all leak continuity into part of the
 //! shock and ratchet between the two densities: on Toro's test 3 they leave −8 % to +0.8 %
 //! on the shocked shell, against −0.01 % for the sum. Mass, momentum and energy exchange
@@ -70,6 +74,9 @@ pub enum DensityUpdate {
 /// more starts within a kernel's reach of a free surface, a wall or a discontinuity of the
 /// initial lattice, and follows the continuity equation for the whole run.
 pub const UNIFORM_START: f64 = 0.05;
+
+/// Tension, as a fraction of `ρc²`, from which a particle leaves the kernel sum for good.
+pub const TENSION_FRACTION: f64 = 1e-3;
 
 /// Whether a particle whose initial kernel has the Shepard sum `shepard` and the relative
 /// volume spread `spread` follows the kernel sum (module docs).

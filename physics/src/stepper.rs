@@ -874,15 +874,27 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         if !self.mats.kernel_sums {
             return;
         }
-        let (Some(sums), Some(kappa)) = (p.kernel_sums.as_ref(), p.density_scale.as_ref()) else {
+        let (Some(sums), Some(kappa)) = (p.kernel_sums.as_ref(), p.density_scale.as_mut()) else {
             return;
         };
         if sums.number.len() != p.rho.len() || kappa.len() != p.rho.len() {
             return;
         }
-        for (i, &k) in kappa.iter().enumerate() {
-            let number = sums.number[i] + self.kernel.w::<D>(0.0, p.h[i]);
-            p.rho[i] = crate::density::anchored(number, k, p.m[i], p.rho[i]);
+        let failed = p.solid.as_ref().map(|sf| &sf.failed);
+        for (i, k) in kappa.iter_mut().enumerate() {
+            if *k > 0.0 {
+                // in tension a kernel-sum density clumps (the tensile instability of summation
+                // SPH), and a failed solid particle has a crack or a spall plane in its kernel
+                // (tension: below −10⁻³ ρc², so a body at rest near p = 0 does not switch
+                // on round-off)
+                let tension = p.p[i] < -crate::density::TENSION_FRACTION * p.rho[i] * p.c[i] * p.c[i];
+                if tension || failed.is_some_and(|f| f.get(i).copied().unwrap_or(false)) {
+                    *k = 0.0;
+                    continue;
+                }
+                let number = sums.number[i] + self.kernel.w::<D>(0.0, p.h[i]);
+                p.rho[i] = crate::density::anchored(number, *k, p.m[i], p.rho[i]);
+            }
         }
     }
 
