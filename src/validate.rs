@@ -3,7 +3,10 @@
 //! The L1 error of a field q is the volume-weighted mean absolute error over the particles
 //! inside the window, `Σ V_i |q_i − q_exact(x_i)| / Σ V_i` with `V_i = m_i/ρ_i`: a particle
 //! estimate of `∫|q − q_exact| dV / ∫dV`, so errors of runs at different resolutions (and of
-//! different methods) are directly comparable.
+//! different methods) are directly comparable. Beside it, the per-particle L1
+//! `Σ |q_i − q_exact(x_i)| / N` (`l1_*_particle`) weighs every particle alike, so the dense
+//! shells of a shocked state, which hold many particles and little volume, count as much as
+//! the particles there.
 
 use crate::output::Snapshot;
 use crate::scene::schema::Exact;
@@ -128,6 +131,12 @@ pub struct ValidationReport {
     pub l1_v: f64,
     /// L1 error of pressure.
     pub l1_p: f64,
+    /// Per-particle L1 error of density (unweighted mean over the window's particles).
+    pub l1_rho_particle: f64,
+    /// Per-particle L1 error of the velocity.
+    pub l1_v_particle: f64,
+    /// Per-particle L1 error of pressure.
+    pub l1_p_particle: f64,
     /// Hugoniot scenes: mean pressure of the shocked particles in the window.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_p: Option<f64>,
@@ -147,8 +156,8 @@ impl fmt::Display for ValidationReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{} ({} particles in window): L1(rho) = {:.4e}, L1(v) = {:.4e}, L1(p) = {:.4e}",
-            self.kind, self.n_window, self.l1_rho, self.l1_v, self.l1_p
+            "{} ({} particles in window): L1(rho) = {:.4e} (per particle {:.4e}), L1(v) = {:.4e}, L1(p) = {:.4e}",
+            self.kind, self.n_window, self.l1_rho, self.l1_rho_particle, self.l1_v, self.l1_p
         )?;
         if let Some(w) = &self.two_wave {
             write!(
@@ -357,21 +366,32 @@ pub fn compare(ex: &Exact, snap: &Snapshot) -> Result<ValidationReport> {
     }
     let p: &[f64] = stress_override.as_deref().unwrap_or(p);
     let mut acc = [0.0; 3];
+    let mut plain = [0.0; 3];
     let mut vol = 0.0;
     for &(i, exact, v) in &samples {
         let w = m[i] / rho[i];
-        acc[0] += w * (rho[i] - exact.rho).abs();
-        acc[1] += w * (v - exact.u).abs();
-        acc[2] += w * (p[i] - exact.p).abs();
+        let err = [(rho[i] - exact.rho).abs(), (v - exact.u).abs(), (p[i] - exact.p).abs()];
+        for k in 0..3 {
+            acc[k] += w * err[k];
+            plain[k] += err[k];
+        }
         vol += w;
     }
     let norm = if vol > 0.0 { 1.0 / vol } else { f64::NAN };
+    let per = if samples.is_empty() {
+        f64::NAN
+    } else {
+        1.0 / samples.len() as f64
+    };
     Ok(ValidationReport {
         kind: kind.into(),
         n_window: samples.len(),
         l1_rho: acc[0] * norm,
         l1_v: acc[1] * norm,
         l1_p: acc[2] * norm,
+        l1_rho_particle: plain[0] * per,
+        l1_v_particle: plain[1] * per,
+        l1_p_particle: plain[2] * per,
         mean_p: hugoniot.map(|h| h.0),
         exact_p: hugoniot.map(|h| h.1),
         two_wave,

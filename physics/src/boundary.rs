@@ -202,6 +202,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn approach_limits_the_step_and_crossing_is_detected() {
+        let w = Wall {
+            axis: 0,
+            side: WallSide::Min,
+            position: 0.0,
+            range: 0.1,
+            strength: 1.0,
+        };
+        let x = Vector::<1>::new(1.0);
+        // moving away or at rest: no limit outside the range
+        assert_eq!(w.max_dt(&x, &Vector::<1>::new(1.0)), f64::INFINITY);
+        // approaching at 4: the time to reach the plane
+        assert!((w.max_dt(&x, &Vector::<1>::new(-4.0)) - 0.25).abs() < 1e-15);
+        let max = Wall {
+            side: WallSide::Max,
+            position: 2.0,
+            ..w
+        };
+        assert!((max.max_dt(&x, &Vector::<1>::new(2.0)) - 0.5).abs() < 1e-15);
+        assert!(!w.crossed(&x) && w.crossed(&Vector::<1>::new(0.0)) && w.crossed(&Vector::<1>::new(-1e-9)));
+        assert!(max.crossed(&Vector::<1>::new(2.5)));
+    }
+
+    #[test]
     fn wrap_puts_points_in_box() {
         let d = Domain::<2> {
             min: Vector::<2>::new(0.0, -1.0),

@@ -103,3 +103,44 @@ fn an_energy_drift_above_the_limit_fails_the_run() {
     assert!(format!("{err:#}").contains("max_energy_drift"), "{err:#}");
     run_result("sod.toml", &[]).expect("the default limit passes Sod");
 }
+
+/// Cold gas at rest internally (p = 0: no sound speed, no relative motion) moving onto a
+/// wall whose barrier does not reach the first layer: the Courant step alone was infinite,
+/// so one step of t_end carried the gas through the wall (1 step, energy drift 3.5e20, exit
+/// 0). The wall's approach limit now resolves the impact (5 281 steps, drift 1.2e-4).
+#[test]
+fn cold_gas_cannot_jump_through_a_wall() {
+    let o = run("wall_shock.toml", &["regions.0.p=0.0", "walls.0.range=0.5"]);
+    assert!(o.summary.steps > 1000, "{} steps", o.summary.steps);
+    assert!(o.summary.energy_drift.abs() < 1e-3, "drift {}", o.summary.energy_drift);
+    assert!(o.snapshot.x.iter().all(|x| x[0] > 0.0), "a particle crossed the wall");
+}
+
+/// Classic SPH on the 3D Sedov blast: with the continuity equation it stops at 30³ with a
+/// negative density (step 216, measured) and at 20³ ends with L1(v) = 3.0 (a broken blast);
+/// with the kernel-sum density, whose value `κ m Σ W` cannot go negative, it reaches t_end
+/// at 20³ with L1(ρ) = 0.274 (measured; 0.254 at 30³).
+#[test]
+fn classic_sph_runs_a_small_3d_sedov_blast_with_the_kernel_sum() {
+    let o = run(
+        "sedov3d.toml",
+        &[
+            "method.scheme=\"sph\"",
+            "method.density=\"kernel_sum\"",
+            "lattice.spacing=0.05",
+        ],
+    );
+    let v = o.validation.as_ref().expect("sedov reference");
+    assert!(
+        v.min_rho > 0.0 && v.min_p >= 0.0,
+        "min rho {}, min p {}",
+        v.min_rho,
+        v.min_p
+    );
+    assert!(
+        v.l1_rho < 0.35 && v.l1_v < 1.0,
+        "L1(rho) {}, L1(v) {}",
+        v.l1_rho,
+        v.l1_v
+    );
+}
