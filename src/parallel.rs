@@ -334,12 +334,6 @@ fn simulate_boxed<const D: usize>(
 ) -> Result<Option<ParallelOutcome>> {
     let scene = &ctx.loaded.scene;
     let origin = ctx.loaded.path.display().to_string();
-    if scene.method.density == csph_physics::density::DensityUpdate::KernelSum {
-        bail!(
-            "{origin}: method.density = \"kernel_sum\" runs on the single-cell driver only for now \
-             (its decomposition invariance is not yet established); drop --cells / [decomposition]"
-        );
-    }
     let eos = ctx.eos.clone();
     let energy_of = |k: usize, rho: f64, p: f64| eos[k].energy(rho, p).map_err(|e| e.to_string());
     let init = scene::setup::build_particles(scene, &energy_of)?;

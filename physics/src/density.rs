@@ -44,11 +44,13 @@
 //! `Γ_i = Σ_j (m_j/ρ_j) W_ij` (1 in a uniform interior, 0.5–0.8 at a surface) and the
 //! relative spread of the volumes `m_j/ρ_j` in the kernel: a particle with either departing
 //! by more than [`UNIFORM_START`] follows the continuity equation for the whole run, every
-//! other particle the kernel sum, until it is pulled (`p < −10⁻³ ρc²`: in tension a
-//! kernel-sum density clumps, the tensile instability of summation SPH; al_spall's flyer
-//! then amplified round-off by 10¹⁰ in 10⁻⁷ s) or fails (a solid's damage law: a crack or a
-//! spall plane opens in its kernel), from when on it keeps the continuity equation for good
-//! (a one-way switch cannot ratchet). Measured alternatives that switch in time (by `Γ`, by
+//! other particle of a fluid (a material without strength or damage law) the kernel sum.
+//! Solids keep the continuity equation: with the sum, the aluminium flyer and target of
+//! `inputs/al_spall.toml` (elastic–plastic, spall cutoff) grew round-off by 10⁸ in 10⁻⁷ s
+//! and ended with ±3 % density noise where the continuity equation's profile is smooth. A
+//! fluid particle follows the sum until it is pulled (`p < −10⁻³ ρc²`: in tension a
+//! kernel-sum density clumps, the tensile instability of summation SPH), from when on it
+//! keeps the continuity equation for good (a one-way switch cannot ratchet). Measured alternatives that switch in time (by `Γ`, by
 //! the volume spread, by a compression indicator) all leak continuity into part of the
 //! shock and ratchet between the two densities: on Toro's test 3 they leave −8 % to +0.8 %
 //! on the shocked shell, against −0.01 % for the sum. Mass, momentum and energy exchange
@@ -85,50 +87,93 @@ pub fn follows_kernel_sum(shepard: f64, spread: f64) -> bool {
     (shepard - 1.0).abs() <= UNIFORM_START && spread <= UNIFORM_START
 }
 
+/// Fixed-point unit of the kernel sums: `2⁶⁴`.
+const UNIT: f64 = 18_446_744_073_709_551_616.0;
+
+/// A dimensionless pair term as an exact fixed-point integer.
+#[inline(always)]
+fn fixed(x: f64) -> i128 {
+    (x * UNIT) as i128
+}
+
 /// Per-particle sums of one force pass, accumulated pair by pair (scratch: sized and cleared
 /// with the rates, read once all pairs are in).
+///
+/// The sums are integers (fixed point, `2⁻⁶⁴` of each particle's own scale: `W(0, h_i)` for
+/// the number density, 1 for the Shepard sum, `m_i/ρ_i` for the volumes' second moment), so
+/// their value does not depend on the order in which own pairs, periodic images and the
+/// halos of neighbour cells are added: a kernel sum's last bits would otherwise differ
+/// between decompositions, where the continuity rate of a body in rigid motion is exactly
+/// zero in any order (BENCHMARKS, "Shocked states").
 #[derive(Clone, Debug, Default)]
 pub struct KernelSums {
-    /// `Σ_j W_ij` over the pairs (the self term is added at the end).
-    pub number: Vec<f64>,
+    /// `Σ_j W_ij / W(0, h_i)` over the pairs (the self term is added at the end).
+    number: Vec<i128>,
     /// `Σ_j (m_j/ρ_j) W_ij` over the pairs.
-    pub shepard: Vec<f64>,
-    /// `Σ_j (m_j/ρ_j)² W_ij` over the pairs.
-    pub volume_sq: Vec<f64>,
+    shepard: Vec<i128>,
+    /// `Σ_j (m_j/ρ_j)² W_ij / (m_i/ρ_i)` over the pairs.
+    volume_sq: Vec<i128>,
+    /// `1/W(0, h_i)`.
+    inv_w0: Vec<f64>,
+    /// `ρ_i/m_i`.
+    inv_vol: Vec<f64>,
 }
 
 impl KernelSums {
-    /// Sized for `n` particles, every sum zero.
-    pub fn clear(&mut self, n: usize) {
+    /// Sized for the particles whose self-kernel values `W(0, h_i)` and volumes `m_i/ρ_i`
+    /// are given, every sum zero.
+    pub fn clear(&mut self, w_self: impl Iterator<Item = f64>, vol: impl Iterator<Item = f64>) {
+        self.inv_w0.clear();
+        self.inv_w0.extend(w_self.map(|w| 1.0 / w));
+        self.inv_vol.clear();
+        self.inv_vol.extend(vol.map(|v| 1.0 / v));
+        let n = self.inv_w0.len();
         for col in [&mut self.number, &mut self.shepard, &mut self.volume_sq] {
             col.clear();
-            col.resize(n, 0.0);
+            col.resize(n, 0);
         }
+    }
+
+    /// Number of particles the sums are sized for.
+    pub fn len(&self) -> usize {
+        self.number.len()
+    }
+
+    /// True when sized for no particle.
+    pub fn is_empty(&self) -> bool {
+        self.number.is_empty()
     }
 
     /// Adds the pair (i, j) to i's sums: kernel value `w` and the partner's volume
     /// `vol_j = m_j/ρ_j`.
     #[inline(always)]
     pub fn add(&mut self, i: usize, w: f64, vol_j: f64) {
-        self.number[i] += w;
-        self.shepard[i] += vol_j * w;
-        self.volume_sq[i] += vol_j * vol_j * w;
+        self.number[i] += fixed(w * self.inv_w0[i]);
+        self.shepard[i] += fixed(vol_j * w);
+        self.volume_sq[i] += fixed(vol_j * vol_j * w * self.inv_vol[i]);
+    }
+
+    #[inline]
+    fn float(x: i128) -> f64 {
+        x as f64 / UNIT
     }
 
     /// Relative spread (kernel-weighted standard deviation over the mean) of the volumes in
     /// the kernel of particle `i`, the self term included.
     #[inline]
     pub fn volume_spread(&self, i: usize, w_self: f64, vol_i: f64) -> f64 {
-        let n = self.number[i] + w_self;
-        let s1 = self.shepard[i] + vol_i * w_self;
-        let s2 = self.volume_sq[i] + vol_i * vol_i * w_self;
+        let (n, s1) = self.of(i, w_self, vol_i);
+        let s2 = Self::float(self.volume_sq[i]) * vol_i + vol_i * vol_i * w_self;
         ((n * s2 / (s1 * s1)) - 1.0).max(0.0).sqrt()
     }
 
     /// `(n_i, Γ_i)` of particle `i`, the self term `w_self = W(0, h_i)` added.
     #[inline]
     pub fn of(&self, i: usize, w_self: f64, vol_i: f64) -> (f64, f64) {
-        (self.number[i] + w_self, self.shepard[i] + vol_i * w_self)
+        (
+            w_self * (1.0 + Self::float(self.number[i])),
+            Self::float(self.shepard[i]) + vol_i * w_self,
+        )
     }
 }
 
@@ -169,9 +214,26 @@ mod tests {
     }
 
     #[test]
+    fn kernel_sums_do_not_depend_on_the_order_of_the_pairs() {
+        let terms = [(0.37, 1.3), (1e-9, 0.7), (0.21, 2.9), (0.0071, 1.1), (0.5, 0.9)];
+        let (mut a, mut b) = (KernelSums::default(), KernelSums::default());
+        a.clear([1.7].into_iter(), [1.2].into_iter());
+        b.clear([1.7].into_iter(), [1.2].into_iter());
+        for &(w, v) in &terms {
+            a.add(0, w, v);
+        }
+        for &(w, v) in terms.iter().rev() {
+            b.add(0, w, v);
+        }
+        assert_eq!(a.of(0, 1.7, 1.2), b.of(0, 1.7, 1.2));
+        let plain: f64 = 1.7 + terms.iter().map(|t| t.0).sum::<f64>();
+        assert!((a.of(0, 1.7, 1.2).0 - plain).abs() < 1e-14);
+    }
+
+    #[test]
     fn volume_spread_is_zero_for_equal_volumes() {
         let mut s = KernelSums::default();
-        s.clear(1);
+        s.clear([1.0].into_iter(), [2.0].into_iter());
         s.add(0, 0.5, 2.0);
         s.add(0, 0.25, 2.0);
         assert!(s.volume_spread(0, 1.0, 2.0) < 1e-12);

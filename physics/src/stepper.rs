@@ -824,8 +824,10 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         self.prepass = Prepass::Stale;
         p.zero_rates();
         if self.mats.kernel_sums {
-            let n = p.len();
-            p.kernel_sums.get_or_insert_with(Default::default).clear(n);
+            let kernel = &self.kernel;
+            let w_self = p.h.iter().map(|&h| kernel.w::<D>(0.0, h));
+            let vol = p.m.iter().zip(&p.rho).map(|(m, r)| m / r);
+            p.kernel_sums.get_or_insert_with(Default::default).clear(w_self, vol);
         }
         scheme::forces_own(&self.kernel, &self.scheme, &self.mats, p, &self.pairs);
         scheme::forces_halo(
@@ -859,10 +861,20 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         kappa.resize(n, f64::NAN);
         for (i, k) in kappa.iter_mut().enumerate() {
             if k.is_nan() {
+                // solids (a strength or damage law) keep the continuity equation
+                // ([`crate::density`], "Who follows it")
+                let solid = self
+                    .solids
+                    .get(p.material[i] as usize)
+                    .is_some_and(|m| m.as_ref().is_some_and(|m| m.is_solid()));
                 let (vol, w_self) = (p.m[i] / p.rho[i], self.kernel.w::<D>(0.0, p.h[i]));
                 let (number, shepard) = sums.of(i, w_self, vol);
                 let spread = sums.volume_spread(i, w_self, vol);
-                *k = crate::density::calibration(number, shepard, spread, p.m[i], p.rho[i]);
+                *k = if solid {
+                    0.0
+                } else {
+                    crate::density::calibration(number, shepard, spread, p.m[i], p.rho[i])
+                };
             }
         }
     }
@@ -877,22 +889,19 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         let (Some(sums), Some(kappa)) = (p.kernel_sums.as_ref(), p.density_scale.as_mut()) else {
             return;
         };
-        if sums.number.len() != p.rho.len() || kappa.len() != p.rho.len() {
+        if sums.len() != p.rho.len() || kappa.len() != p.rho.len() {
             return;
         }
-        let failed = p.solid.as_ref().map(|sf| &sf.failed);
         for (i, k) in kappa.iter_mut().enumerate() {
             if *k > 0.0 {
                 // in tension a kernel-sum density clumps (the tensile instability of summation
-                // SPH), and a failed solid particle has a crack or a spall plane in its kernel
-                // (tension: below −10⁻³ ρc², so a body at rest near p = 0 does not switch
-                // on round-off)
-                let tension = p.p[i] < -crate::density::TENSION_FRACTION * p.rho[i] * p.c[i] * p.c[i];
-                if tension || failed.is_some_and(|f| f.get(i).copied().unwrap_or(false)) {
+                // SPH): below −10⁻³ ρc², so a body at rest near p = 0 does not switch on
+                // round-off, the particle keeps the continuity equation for good
+                if p.p[i] < -crate::density::TENSION_FRACTION * p.rho[i] * p.c[i] * p.c[i] {
                     *k = 0.0;
                     continue;
                 }
-                let number = sums.number[i] + self.kernel.w::<D>(0.0, p.h[i]);
+                let (number, _) = sums.of(i, self.kernel.w::<D>(0.0, p.h[i]), p.m[i] / p.rho[i]);
                 p.rho[i] = crate::density::anchored(number, *k, p.m[i], p.rho[i]);
             }
         }

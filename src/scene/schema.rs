@@ -302,8 +302,9 @@ pub struct Method {
     pub skin_frame: SkinFrame,
     /// How the density evolves: "continuity" (default: the contact continuity equation,
     /// Parshikov & Medin's form) or "kernel_sum" (a particle that starts in uniform matter
-    /// keeps a calibrated kernel number density, so shocked states follow the particle
-    /// spacing; the others keep the continuity equation; see `csph_physics::density`).
+    /// of a fluid keeps a calibrated kernel number density, so shocked states follow the
+    /// particle spacing; the others keep the continuity equation; see
+    /// `csph_physics::density`).
     #[serde(default)]
     pub density: DensityUpdate,
 }

@@ -279,3 +279,14 @@ fn crowded_generators_and_empty_cells_take_part() {
     // as in the invariance tests: summation order only
     assert!(d < 1e-10, "crowded balanced run differs from 1 cell by {d:e}");
 }
+
+/// The kernel-sum density's per-particle calibration is state: it is checkpointed and a
+/// resumed run goes on bitwise.
+#[test]
+fn resumed_run_with_the_kernel_sum_density_equals_uninterrupted_run() {
+    resumes_exactly(
+        &sedov_with(&["method.density=\"kernel_sum\""]),
+        "resume-kernel-sum",
+        LateRebuild::Off,
+    );
+}

@@ -47,6 +47,11 @@ fn max_diff(a: &Snapshot, b: &Snapshot) -> f64 {
 }
 
 fn check(name: &str, set: &[&str], cells: &[usize]) {
+    check_with(name, set, cells, max_diff)
+}
+
+/// [`check`] with another measure of the difference.
+fn check_with(name: &str, set: &[&str], cells: &[usize], diff: fn(&Snapshot, &Snapshot) -> f64) {
     let loaded = scene(name, set);
     let single = run_loaded(
         &loaded,
@@ -92,7 +97,7 @@ fn check(name: &str, set: &[&str], cells: &[usize]) {
                 "{name}: only {} of {c} cells own particles",
                 used.len()
             );
-            let d = max_diff(&single.snapshot, &par.outcome.snapshot);
+            let d = diff(&single.snapshot, &par.outcome.snapshot);
             // Same arithmetic per pair, other summation order (pairs split between own
             // lists and halos): differences start at 1 ulp and grow over the steps. 1e-10
             // leaves four orders of magnitude above what we see (~1e-14) and is far below
@@ -295,4 +300,44 @@ fn pipelined_time_step_is_decomposition_invariant() {
     // the rule is in force: its step sequence is not the end-of-step rule's
     let d = max_diff(&single_cell("sod.toml", &sod), &single_cell("sod.toml", &piped));
     assert!(d > 1e-8, "the pipelined step changes the Sod state by only {d:e}");
+}
+
+/// The kernel-sum density (`method.density = "kernel_sum"`): its sums are fixed-point, so
+/// their value does not depend on how a particle's pairs split into own and halo pairs, and
+/// its calibration migrates with the particle. Sod (a contact on an 8:1 spacing jump, so
+/// both kinds of particle) and tin on a wall (a wall, Mie–Grüneisen).
+///
+/// Tin ahead of its shock moves at 930 m/s with e ≈ 3e-19 J/kg: there the continuity rate is
+/// exactly zero in any order, while the kernel sum sees the round-off of the drift in the
+/// positions, and e drifts by ~1e-17 (per value, a relative difference of ~100). So tin's
+/// energy is compared against its largest value (measured 1.3e-13), the density per value.
+#[test]
+fn kernel_sum_density_is_decomposition_invariant() {
+    check("sod.toml", &["method.density=\"kernel_sum\""], &[1, 4, 16]);
+    check_with(
+        "tin_wall.toml",
+        &["method.density=\"kernel_sum\"", "lattice.spacing=4e-6"],
+        &[1, 4],
+        max_diff_energy_scaled,
+    );
+}
+
+/// [`max_diff`] with the energy against its largest value instead of per value.
+fn max_diff_energy_scaled(a: &Snapshot, b: &Snapshot) -> f64 {
+    let (ea, eb) = (col(a, "e"), col(b, "e"));
+    let scale = ea.iter().fold(1e-300_f64, |m, v| m.max(v.abs()));
+    let energy = ea
+        .iter()
+        .zip(eb)
+        .fold(0.0_f64, |w, (x, y)| w.max((x - y).abs() / scale));
+    let rho = col(a, "rho")
+        .iter()
+        .zip(col(b, "rho"))
+        .fold(0.0_f64, |w, (x, y)| w.max((x - y).abs() / x.abs()));
+    let vmax = a.v.iter().map(|v| v[0].abs()).fold(1e-300, f64::max);
+    let vel =
+        a.v.iter()
+            .zip(&b.v)
+            .fold(0.0_f64, |w, (u, v)| w.max((u[0] - v[0]).abs() / vmax));
+    energy.max(rho).max(vel)
 }
