@@ -50,10 +50,11 @@
 //! and ended with ±3 % density noise where the continuity equation's profile is smooth. A
 //! fluid particle follows the sum until it is pulled (`p < −10⁻³ ρc²`: in tension a
 //! kernel-sum density clumps, the tensile instability of summation SPH), from when on it
-//! keeps the continuity equation for good (a one-way switch cannot ratchet). Measured alternatives that switch in time (by `Γ`, by
-//! the volume spread, by a compression indicator) all leak continuity into part of the
-//! shock and ratchet between the two densities: on Toro's test 3 they leave −8 % to +0.8 %
-//! on the shocked shell, against −0.01 % for the sum. Mass, momentum and energy exchange
+//! keeps the continuity equation for good (a one-way switch cannot ratchet). Measured
+//! alternatives that switch in time (by `Γ`, by the volume spread, by a compression
+//! indicator) all leak continuity into part of the shock and ratchet between the two
+//! densities: on Toro's test 3 they leave −8 % to +0.8 % on the shocked shell, against
+//! −0.01 % for the sum. Mass, momentum and energy exchange
 //! are untouched: the pair rates stay antisymmetric, so the conservation properties of the
 //! scheme do not depend on the density update.
 
@@ -117,12 +118,17 @@ pub struct KernelSums {
     inv_w0: Vec<f64>,
     /// `ρ_i/m_i`.
     inv_vol: Vec<f64>,
+    /// Whether the pass also sums the Shepard sum and the volumes' second moment: only a
+    /// particle's first pass needs them (its calibration), so later passes add one term.
+    moments: bool,
 }
 
 impl KernelSums {
     /// Sized for the particles whose self-kernel values `W(0, h_i)` and volumes `m_i/ρ_i`
-    /// are given, every sum zero.
-    pub fn clear(&mut self, w_self: impl Iterator<Item = f64>, vol: impl Iterator<Item = f64>) {
+    /// are given, every sum zero; with `moments`, the pass also forms the Shepard sums and
+    /// volume spreads a calibration needs.
+    pub fn clear(&mut self, w_self: impl Iterator<Item = f64>, vol: impl Iterator<Item = f64>, moments: bool) {
+        self.moments = moments;
         self.inv_w0.clear();
         self.inv_w0.extend(w_self.map(|w| 1.0 / w));
         self.inv_vol.clear();
@@ -149,8 +155,10 @@ impl KernelSums {
     #[inline(always)]
     pub fn add(&mut self, i: usize, w: f64, vol_j: f64) {
         self.number[i] += fixed(w * self.inv_w0[i]);
-        self.shepard[i] += fixed(vol_j * w);
-        self.volume_sq[i] += fixed(vol_j * vol_j * w * self.inv_vol[i]);
+        if self.moments {
+            self.shepard[i] += fixed(vol_j * w);
+            self.volume_sq[i] += fixed(vol_j * vol_j * w * self.inv_vol[i]);
+        }
     }
 
     #[inline]
@@ -167,7 +175,8 @@ impl KernelSums {
         ((n * s2 / (s1 * s1)) - 1.0).max(0.0).sqrt()
     }
 
-    /// `(n_i, Γ_i)` of particle `i`, the self term `w_self = W(0, h_i)` added.
+    /// `(n_i, Γ_i)` of particle `i`, the self term `w_self = W(0, h_i)` added (`Γ_i` only
+    /// from a pass with moments).
     #[inline]
     pub fn of(&self, i: usize, w_self: f64, vol_i: f64) -> (f64, f64) {
         (
@@ -217,8 +226,8 @@ mod tests {
     fn kernel_sums_do_not_depend_on_the_order_of_the_pairs() {
         let terms = [(0.37, 1.3), (1e-9, 0.7), (0.21, 2.9), (0.0071, 1.1), (0.5, 0.9)];
         let (mut a, mut b) = (KernelSums::default(), KernelSums::default());
-        a.clear([1.7].into_iter(), [1.2].into_iter());
-        b.clear([1.7].into_iter(), [1.2].into_iter());
+        a.clear([1.7].into_iter(), [1.2].into_iter(), true);
+        b.clear([1.7].into_iter(), [1.2].into_iter(), true);
         for &(w, v) in &terms {
             a.add(0, w, v);
         }
@@ -233,7 +242,7 @@ mod tests {
     #[test]
     fn volume_spread_is_zero_for_equal_volumes() {
         let mut s = KernelSums::default();
-        s.clear([1.0].into_iter(), [2.0].into_iter());
+        s.clear([1.0].into_iter(), [2.0].into_iter(), true);
         s.add(0, 0.5, 2.0);
         s.add(0, 0.25, 2.0);
         assert!(s.volume_spread(0, 1.0, 2.0) < 1e-12);

@@ -13,8 +13,8 @@
 //! * [`exact`] — exact reference solutions (ideal-gas Riemann problem, Sedov, Noh, Gresho).
 //! * [`scheme`] — the pair interactions: [`scheme::Csph`] (Parshikov & Medin 2002) and
 //!   [`scheme::ClassicSph`] (Monaghan artificial viscosity).
-//! * [`density`] — how the density evolves: the kernel number-density sum's rate in
-//!   complete kernels, the contact continuity equation at free surfaces.
+//! * [`density`] — how the density evolves: the contact continuity equation, or a
+//!   calibrated kernel number-density sum for fluid particles that start in uniform matter.
 //! * [`stepper`] — the second-order kick–drift–kick integrator, split into the phases a cell
 //!   actor runs: kick/drift → state → own pairs → halo pairs → kick.
 //! * [`boundary`] — periodic images (as ghost particles) and rigid walls (potential barriers).

@@ -827,7 +827,13 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             let kernel = &self.kernel;
             let w_self = p.h.iter().map(|&h| kernel.w::<D>(0.0, h));
             let vol = p.m.iter().zip(&p.rho).map(|(m, r)| m / r);
-            p.kernel_sums.get_or_insert_with(Default::default).clear(w_self, vol);
+            let uncalibrated = p
+                .density_scale
+                .as_ref()
+                .is_none_or(|k| k.len() != p.x.len() || k.iter().any(|k| k.is_nan()));
+            p.kernel_sums
+                .get_or_insert_with(Default::default)
+                .clear(w_self, vol, uncalibrated);
         }
         scheme::forces_own(&self.kernel, &self.scheme, &self.mats, p, &self.pairs);
         scheme::forces_halo(
@@ -853,14 +859,12 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// restored from a checkpoint that had none) takes it from its current state
     /// ([`crate::density::calibration`]). No-op for the continuity update.
     pub fn finish_forces(&mut self, p: &mut Particles<D>) {
-        let Some(sums) = p.kernel_sums.as_ref().filter(|_| self.mats.kernel_sums) else {
+        if !self.mats.kernel_sums || p.kernel_sums.is_none() {
             return;
-        };
-        let n = p.len();
-        let kappa = p.density_scale.get_or_insert_with(|| vec![f64::NAN; n]);
-        kappa.resize(n, f64::NAN);
-        for (i, k) in kappa.iter_mut().enumerate() {
-            if k.is_nan() {
+        }
+        let mut kappa = std::mem::take(p.density_scale_column());
+        if let Some(sums) = p.kernel_sums.as_ref() {
+            for (i, k) in kappa.iter_mut().enumerate().filter(|(_, k)| k.is_nan()) {
                 // solids (a strength or damage law) keep the continuity equation
                 // ([`crate::density`], "Who follows it")
                 let solid = self
@@ -877,6 +881,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 };
             }
         }
+        p.density_scale = Some(kappa);
     }
 
     /// The end-of-step density of the kernel-sum update: a particle that follows the sum

@@ -416,6 +416,15 @@ impl<const D: usize> Particles<D> {
         }
     }
 
+    /// The kernel-sum calibration column, allocated (NaN: not yet calibrated) and sized to
+    /// the store if needed.
+    pub fn density_scale_column(&mut self) -> &mut Vec<f64> {
+        let n = self.len();
+        let col = self.density_scale.get_or_insert_with(Vec::new);
+        col.resize(n, f64::NAN);
+        col
+    }
+
     /// Every per-particle column, the optional blocks where allocated.
     fn each_column(&mut self, op: &mut impl ColumnOp) {
         op.col(&mut self.id);

@@ -171,10 +171,7 @@ impl<const D: usize> ParticleBatch<D> {
         p.dedt[j] = self.dedt[k];
         p.vsig[j] = self.vsig[k];
         if let Some(&kappa) = self.density_scale.get(k) {
-            let n = p.len();
-            let col = p.density_scale.get_or_insert_with(|| vec![f64::NAN; n]);
-            col.resize(n, f64::NAN);
-            col[j] = kappa;
+            p.density_scale_column()[j] = kappa;
         }
         if let (Some(from), Some(to)) = (self.solid.as_ref(), p.solid.as_mut()) {
             to.set_last_from(from, k);

@@ -312,13 +312,6 @@ fn pair_geometry_of<const D: usize, K: Kernel>(
     }
 }
 
-/// The kernel value of a pair for the kernel sums of the density update: the spherical
-/// kernel at the pair smoothing length (whatever kernel shape the forces use).
-#[inline(always)]
-pub(crate) fn kernel_sum_value<const D: usize, K: Kernel>(kernel: &K, r: f64, h_ij: f64) -> f64 {
-    kernel.w::<D>(r, h_ij)
-}
-
 /// The kernel gradient a scheme uses: raw, or corrected with the pair-averaged matrices.
 #[inline(always)]
 fn scheme_gradient<const D: usize>(
@@ -371,8 +364,9 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
         drhodt[j] += out.drho_j * mi;
         vsig[i] = vsig[i].max(out.vsig);
         vsig[j] = vsig[j].max(out.vsig);
+        // the kernel sums take the spherical kernel at the pair's h whatever the force uses
         if let Some(ks) = sums.as_mut() {
-            let w = kernel_sum_value::<D, K>(kernel, r, h_ij);
+            let w = kernel.w::<D>(r, h_ij);
             ks.add(i, w, mj / parts.rho[j]);
             ks.add(j, w, mi / parts.rho[i]);
         }
@@ -422,7 +416,7 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
         drhodt[i] += out.drho_i * mk;
         vsig[i] = vsig[i].max(out.vsig);
         if let Some(ks) = sums.as_mut() {
-            let w = kernel_sum_value::<D, K>(kernel, r, h_ij);
+            let w = kernel.w::<D>(r, h_ij);
             ks.add(i, w, mk / halo.rho[k]);
         }
     }

@@ -519,7 +519,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         // every pair in the support counts in the kernel sums, cut or not (a function of the
         // positions)
         if let Some(ks) = sums.as_mut() {
-            let w = super::kernel_sum_value::<D, K>(kernel, r, h_ij);
+            let w = kernel.w::<D>(r, h_ij);
             ks.add(i, w, parts.m[j] / parts.rho[j]);
             ks.add(j, w, parts.m[i] / parts.rho[i]);
         }
@@ -618,7 +618,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
             None
         };
         if let Some(ks) = sums.as_mut() {
-            let w = super::kernel_sum_value::<D, K>(kernel, r, h_ij);
+            let w = kernel.w::<D>(r, h_ij);
             ks.add(i, w, halo.m[k] / halo.rho[k]);
         }
         let Some(out) = solid_pair(scheme, si, sk, &s2[i], s_k, cut, &dx, r, inv_r, &g, art, hourglass) else {
