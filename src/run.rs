@@ -503,6 +503,19 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     summary.extra.insert("rebuilds".into(), stepper.stats.rebuilds.into());
     summary.extra.insert("pairs".into(), stepper.stats.pairs.into());
     summary.extra.insert("cells".into(), 1.into());
+    // particle-steps where the compatible energy update was held at its admissible floor
+    // (each adds energy: the drift shows by how much)
+    summary
+        .extra
+        .insert("energy_floored".into(), stepper.energy_floored.into());
+    if stepper.energy_floored > 0 {
+        tracing::warn!(
+            particle_steps = stepper.energy_floored,
+            drift = drift.energy,
+            "the compatible energy update was held at its floor (a step's kinetic-energy error \
+             exceeded a particle's internal energy): energy is conserved only to the drift"
+        );
+    }
     if let Some(v) = &validation {
         summary.extra.insert("validation".into(), serde_json::to_value(v)?);
     }

@@ -65,10 +65,11 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum DensityUpdate {
     /// The contact continuity equation alone (Parshikov & Medin 2002).
-    #[default]
     Continuity,
     /// The kernel number-density sum, calibrated per particle at the start, for particles
     /// that start in uniform matter; the continuity equation for the others (module docs).
+    /// The default: it is the only update whose shocked states converge.
+    #[default]
     KernelSum,
 }
 

@@ -11,7 +11,32 @@
 //!    within its skin, otherwise rebuilt (and particles re-sorted by cell);
 //! 4. [`Stepper::compute_rates`]: (second order: gradient pass) then the force pass over own
 //!    pairs and halo pairs, plus walls;
-//! 5. [`Stepper::kick`]: `q_{n+1} = q½ + dt/2 a_{n+1}`, then the state phase again.
+//! 5. [`Stepper::kick`]: `q_{n+1} = q½ + dt/2 a_{n+1}` for v and ρ, the compatible energy
+//!    update below for e, then the state phase again.
+//!
+//! **Energy.** The pair rates conserve `Σ m (e + v²/2)` at the velocities they were evaluated
+//! with: per force pass `Σ_i m_i S_i = 0` for `S_i = de_i/dt + v_i^eval·a_i^pair` (the
+//! energy flux into particle i, `Σ_j F_ij·v*_ij / m_i` for CSPH). Integrating `de/dt` with
+//! the kick, as the velocity is integrated, leaves the step's kinetic-energy change
+//! `v̄·(v_{n+1} − v_n)`, `v̄ = (v_n + v_{n+1})/2`, unmatched by the heating the rates were
+//! evaluated with (first order in the predicted velocity's error): Sod drifted by 9e-6, a
+//! jet by 6e-3. The compatible update (Caramana et al., J. Comput. Phys. 146 (1998) 227;
+//! Owen, Int. J. Numer. Meth. Fluids 75 (2014) 749, for SPH) charges each particle exactly
+//! the work the step did on its velocity:
+//!
+//! ```text
+//! e_{n+1} = e_n + dt/2 (S^n + S^{n+1}) − v̄·(v_{n+1} − v_n) − (φ(x_{n+1}) − φ(x_n))
+//! ```
+//!
+//! (φ: the walls' potential per unit mass; the barrier's own integration error, the
+//! difference between its work and −Δφ, is charged to e as well), so `Σ m (e + v²/2 + φ)` changes by
+//! `dt/2 Σ m (S^n + S^{n+1}) = 0`: exact to round-off whatever the step. It is split between
+//! the two kicks with no extra storage: after the kick `de/dt` is stored relative to the
+//! end-of-step velocity (`S − v_{n+1}·a_pair`), and `e½` holds the part known at phase 1
+//! (it migrates with a particle as before). Where the step's kinetic-energy error exceeds
+//! what a particle holds (a cold particle struck hard in its first step, a fast one in a
+//! wall's barrier), the update is held at an admissible floor ([`COMPATIBLE_FLOOR`]) and
+//! counted ([`Stepper::energy_floored`]); conservation is then only as good as the drift.
 //!
 //! The time step is `dt = cfl · min_i min(h_i / v_sig,i, sqrt(h_i/|a_i|), ρ_i/|dρ_i/dt|, e_i/|de_i/dt|)`
 //! (the energy term only while e falls) and the walls' own limit.
@@ -180,7 +205,18 @@ pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
     split: Option<usize>,
     /// Particles failed so far (damage).
     pub failures: u64,
+    /// Particle-steps in which the compatible energy update was held at its positivity
+    /// floor ([`COMPATIBLE_FLOOR`]); each breaks exact energy conservation by the energy
+    /// it added.
+    pub energy_floored: u64,
 }
+
+/// The compatible energy update of [`Stepper::kick`] keeps at least this fraction of a
+/// particle's predicted internal energy (for an EOS whose energy must stay positive). It
+/// acts only where the kinetic-energy error of the step exceeds the particle's own internal
+/// energy: a cold particle struck hard in its first step (a strong contact at t = 0, a
+/// cold gas meeting a wall's barrier).
+pub const COMPATIBLE_FLOOR: f64 = 0.5;
 
 impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// A stepper for the given model set.
@@ -233,6 +269,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             s_half: Vec::new(),
             split: None,
             failures: 0,
+            energy_floored: 0,
         })
     }
 
@@ -435,17 +472,25 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         self.e_half.resize(n, 0.0);
         let half = 0.5 * dt;
         for i in 0..n {
-            let v_half = p.v[i] + p.dvdt[i] * half;
+            let a = p.dvdt[i];
+            let v_half = p.v[i] + a * half;
             let rho_half = p.rho[i] + p.drhodt[i] * half;
-            let e_half = p.e[i] + p.dedt[i] * half;
+            // the compatible energy update ([`Self::kick`]): what of e_{n+1} is known now
+            let (a_wall, phi) = self.wall_field(&p.x[i]);
+            let a_pair = a - a_wall;
+            let e_part = p.e[i]
+                + phi
+                + half * (p.dedt[i] - half * a.dot(&a_pair) - v_half.dot(&a_wall))
+                + 0.5 * half * half * a.norm_squared();
             self.v_half[i] = v_half;
             self.rho_half[i] = rho_half;
-            self.e_half[i] = e_half;
+            self.e_half[i] = e_part;
             p.x[i] += v_half * dt;
             self.domain.wrap(&mut p.x[i]);
-            p.v[i] = v_half + p.dvdt[i] * half;
+            p.v[i] = v_half + a * half;
             p.rho[i] = rho_half + p.drhodt[i] * half;
-            p.e[i] = e_half + p.dedt[i] * half;
+            // predicted e on which the rates are evaluated
+            p.e[i] += p.dedt[i] * dt;
         }
         if self.has_solids() {
             solid::kick_drift(&self.solids, p, &mut self.s_half, dt);
@@ -457,14 +502,70 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     pub fn kick(&mut self, p: &mut Particles<D>, dt: f64) {
         let half = 0.5 * dt;
         for i in 0..p.len() {
-            p.v[i] = self.v_half[i] + p.dvdt[i] * half;
-            p.rho[i] = self.rho_half[i] + p.drhodt[i] * half;
-            p.e[i] = self.e_half[i] + p.dedt[i] * half;
+            let a = p.dvdt[i];
+            let v_half = self.v_half[i];
+            // the velocity the force pass saw (the prediction of phase 1)
+            let v_eval = p.v[i];
+            let v_new = v_half + a * half;
+            let (a_wall, phi) = self.wall_field(&p.x[i]);
+            let a_pair = a - a_wall;
+            let e_new = self.e_half[i] - phi
+                + half * (p.dedt[i] + (v_eval - v_half).dot(&a_pair) - v_half.dot(&a_wall))
+                - 0.5 * half * half * a.norm_squared();
+            let rho_new = self.rho_half[i] + p.drhodt[i] * half;
+            p.e[i] = self.admissible_energy(p.material[i] as usize, rho_new, e_new, p.e[i]);
+            // the pair heating rate at the new velocity: S − v_{n+1}·a_pair
+            p.dedt[i] += (v_eval - v_new).dot(&a_pair);
+            p.v[i] = v_new;
+            p.rho[i] = rho_new;
         }
         self.anchor_density(p);
         if self.has_solids() {
             self.failures += solid::kick(&self.solids, p, &self.s_half, dt) as u64;
         }
+    }
+
+    /// The compatible end-of-step energy `e_new` if the material can hold it, else a state
+    /// it can: where the step's kinetic-energy error exceeds what the particle holds (a
+    /// cold particle struck hard in its first step, a fast one meeting a wall's barrier),
+    /// an EOS whose energy must stay positive keeps [`COMPATIBLE_FLOOR`] of the predicted
+    /// energy `e_pred`, any other falls back to `e_pred` (a state its EOS accepted in this
+    /// step's state phase) when `(ρ, e_new)` is outside its range. Each such particle-step
+    /// is counted in [`Self::energy_floored`]: it breaks exact conservation by the energy it
+    /// adds.
+    #[inline]
+    fn admissible_energy(&mut self, material: usize, rho: f64, e_new: f64, e_pred: f64) -> f64 {
+        if e_new >= e_pred {
+            return e_new;
+        }
+        let eos = &self.eos[material];
+        let fallback = if eos.energy_must_stay_positive() {
+            let floor = COMPATIBLE_FLOOR * e_pred;
+            (e_new < floor).then_some(floor)
+        } else {
+            eos.state(rho, e_new).is_err().then_some(e_pred)
+        };
+        match fallback {
+            Some(e) => {
+                self.energy_floored += 1;
+                e
+            }
+            None => e_new,
+        }
+    }
+
+    /// The walls' acceleration and potential energy per unit mass at `x`.
+    #[inline]
+    fn wall_field(&self, x: &Vector<D>) -> (Vector<D>, f64) {
+        let mut a = Vector::<D>::zeros();
+        let mut phi = 0.0;
+        for w in &self.walls {
+            if let Some(aw) = w.acceleration(x) {
+                a[w.axis] += aw;
+                phi += w.potential(x);
+            }
+        }
+        (a, phi)
     }
 
     /// Phase 2: pressure and sound speed from the EOS, smoothing length from the density.

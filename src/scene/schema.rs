@@ -300,11 +300,11 @@ pub struct Method {
     /// "moving".
     #[serde(default)]
     pub skin_frame: SkinFrame,
-    /// How the density evolves: "continuity" (default: the contact continuity equation,
-    /// Parshikov & Medin's form) or "kernel_sum" (a particle that starts in uniform matter
-    /// of a fluid keeps a calibrated kernel number density, so shocked states follow the
-    /// particle spacing; the others keep the continuity equation; see
-    /// `csph_physics::density`).
+    /// How the density evolves: "kernel_sum" (default: a particle that starts in uniform
+    /// matter of a fluid keeps a calibrated kernel number density, so shocked states follow
+    /// the particle spacing; the others keep the continuity equation; see
+    /// `csph_physics::density`) or "continuity" (the contact continuity equation alone,
+    /// Parshikov & Medin's form).
     #[serde(default)]
     pub density: DensityUpdate,
 }
@@ -362,7 +362,7 @@ impl Default for Method {
             stretch_kernel: StretchKernel::Spherical,
             pipelined_dt: false,
             skin_frame: SkinFrame::Moving,
-            density: DensityUpdate::Continuity,
+            density: DensityUpdate::KernelSum,
         }
     }
 }

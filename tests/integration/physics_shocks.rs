@@ -95,13 +95,44 @@ fn a_wall_inside_matter_is_refused() {
     assert!(msg.contains("walls.0") && msg.contains("beyond"), "{msg}");
 }
 
-/// A run whose total energy drifts past `output.max_energy_drift` fails (Sod drifts by
-/// ~9e-6 at this spacing: a limit of 1e-9 must trip, the default 0.05 must not).
+/// A run whose total energy drifts past `output.max_energy_drift` fails: the wall shock
+/// drifts by ~5e-5 (the barrier's integration error, which the compatible update charges to
+/// the internal energy only down to its positivity floor), so a limit of 1e-9 must trip and
+/// the default 0.05 must not.
 #[test]
 fn an_energy_drift_above_the_limit_fails_the_run() {
-    let err = run_result("sod.toml", &["output.max_energy_drift=1e-9"]).expect_err("drift 9e-6 > 1e-9");
+    let err = run_result("wall_shock.toml", &["output.max_energy_drift=1e-9"]).expect_err("drift 5e-5 > 1e-9");
     assert!(format!("{err:#}").contains("max_energy_drift"), "{err:#}");
-    run_result("sod.toml", &[]).expect("the default limit passes Sod");
+    run_result("wall_shock.toml", &[]).expect("the default limit passes the wall shock");
+}
+
+/// The compatible energy update (`csph_physics::stepper`, phase 5) conserves the total
+/// energy to round-off on gas scenes without walls, for both schemes and both density
+/// updates: Sod, LeBlanc (10⁷ pressure ratio, 10³ density ratio), Toro 3, Sedov 2D and Noh
+/// 2D. The rate form it replaced drifted by 9e-6 on Sod. Measured drifts are 4e-15 to
+/// 7e-13 (Noh 2D, 9 000 particles); 1e-11 bounds the growth of round-off over the steps
+/// (a random walk of ~1e-16 per particle-step) with room, and is far below any
+/// integration error (the rate form's is 10⁶ times larger).
+#[test]
+fn energy_is_conserved_to_round_off_on_gas_scenes() {
+    let cases: &[(&str, &[&str])] = &[
+        ("sod.toml", &[]),
+        ("sod.toml", &["method.density=\"continuity\""]),
+        ("sod.toml", &["method.scheme=\"sph\""]),
+        ("leblanc.toml", &["lattice.spacing=0.02", "t_end=2.0"]),
+        ("toro3.toml", &["lattice.spacing=0.005"]),
+        ("sedov2d.toml", &["lattice.spacing=0.02"]),
+        ("noh2d.toml", &["lattice.spacing=0.02", "t_end=0.1"]),
+    ];
+    for (scene, set) in cases {
+        let o = run(scene, set);
+        assert!(o.summary.steps > 20, "{scene} {set:?}: {} steps", o.summary.steps);
+        assert!(
+            o.summary.energy_drift.abs() < 1e-11,
+            "{scene} {set:?}: energy drift {:e}",
+            o.summary.energy_drift
+        );
+    }
 }
 
 /// Cold gas at rest internally (p = 0: no sound speed, no relative motion) moving onto a

@@ -144,10 +144,12 @@ fn noh_2d_and_3d_stay_positive_with_the_right_shock() {
 /// density profile is within a stated L1 of the exact one.
 #[test]
 fn sedov_2d_blast_radius_and_profile() {
-    let o = run("sedov2d.toml", &["lattice.spacing=0.02"]);
+    // the bundled spacing, 30 spacings to the front: measured L1(ρ) = 0.152 (post-shock
+    // ρ = 4, the peak is smeared over ~2 h). At 0.02 (15 spacings) the kernel-sum density
+    // gives 0.33 and the continuity density 0.21: the sum needs the shell resolved.
+    let o = run("sedov2d.toml", &[]);
     assert_physical(&o, "sedov2d");
-    // measured L1(ρ) = 0.18 (post-shock ρ = 4, the peak is smeared over ~2 h)
-    assert!(l1_rho(&o) < 0.25, "L1(rho) = {}", l1_rho(&o));
+    assert!(l1_rho(&o) < 0.2, "L1(rho) = {}", l1_rho(&o));
     // shock radius: the radius of the densest particle, exact R = 0.30 at t_end; the peak
     // sits within about one smoothing length (h ≈ 0.02) behind the front
     let snap = &o.snapshot;

@@ -341,3 +341,41 @@ fn max_diff_energy_scaled(a: &Snapshot, b: &Snapshot) -> f64 {
             .fold(0.0_f64, |w, (u, v)| w.max((u[0] - v[0]).abs() / vmax));
     energy.max(rho).max(vel)
 }
+
+/// The compatible energy update holds on cells: particles that migrate mid-step carry their
+/// partial energy update (`e½` of the half-step values) and the total energy of a Sedov
+/// blast on 16 cells, balanced every 3 steps so generators move and particles migrate, is
+/// conserved to round-off as on one cell (measured 4e-14 on one cell; 1e-11 as in
+/// `physics_shocks::energy_is_conserved_to_round_off_on_gas_scenes`).
+#[test]
+fn energy_is_conserved_to_round_off_on_moving_cells() {
+    let loaded = scene("sedov2d.toml", &["lattice.spacing=0.02"]);
+    let opts = ParallelOptions {
+        run: RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+        decomposition: DecompositionConfig {
+            cells: 16,
+            threads: 2,
+            mode: Mode::Balance,
+            sigma: 0.5,
+            balance_every: 3,
+            ..Default::default()
+        },
+        halo_delay: None,
+        emulate: None,
+    };
+    let par = run_parallel_loaded(&loaded, &opts).expect("parallel run");
+    let s = &par.outcome.summary;
+    assert!(s.steps > 20, "{} steps", s.steps);
+    assert!(
+        s.energy_drift.abs() < 1e-11,
+        "16 moving cells: energy drift {:e}",
+        s.energy_drift
+    );
+    let mut used = par.cell_of.clone();
+    used.sort_unstable();
+    used.dedup();
+    assert!(used.len() >= 8, "only {} cells own particles", used.len());
+}

@@ -81,7 +81,7 @@ fn a_redone_step_leaves_the_single_cell_state() {
         SEDOV,
         &redone,
         &["--cells", "4"],
-        Some("stale:2:7"),
+        Some("stale:2:14"),
     );
     assert_eq!(summary_u64(&plain, "redos"), 0);
     assert_eq!(summary_u64(&redone, "redos"), 1);
@@ -216,7 +216,7 @@ fn late_rebuilds_leave_the_single_cell_state() {
         None,
     );
     let late = late_steps(&moves);
-    assert!(late[7], "step 7 of the moves run did not rebuild late: {late:?}");
+    assert!(late[16], "step 16 of the moves run did not rebuild late: {late:?}");
     run(
         "inputs/sedov2d.toml",
         SEDOV,
@@ -229,15 +229,15 @@ fn late_rebuilds_leave_the_single_cell_state() {
         SEDOV,
         &redone,
         &with(&["--late-rebuild", "moves"]),
-        Some("stale:2:7"),
+        Some("stale:2:16"),
     );
     assert_eq!(summary_u64(&moves, "redos"), 0);
     assert_eq!(summary_u64(&redone, "redos"), 1);
-    assert!(!late_steps(&redone)[7], "the redone step 7 still counts as late");
+    assert!(!late_steps(&redone)[16], "the redone step 16 still counts as late");
     for (what, out) in [
         ("moves", &moves),
         ("all, 2 threads", &all),
-        ("moves, step 7 redone", &redone),
+        ("moves, step 16 redone", &redone),
     ] {
         assert!(summary_u64(out, "late_rebuilds") > 0, "{what}: no late rebuild");
         assert_eq!(summary_u64(out, "steps"), summary_u64(&single, "steps"), "{what}");

@@ -32,6 +32,27 @@ use super::{Limiter, PairContact, PairRates, PairScheme, PairSide};
 use crate::Vector;
 use crate::riemann::{PairRiemann, Side};
 
+/// A reconstructed positive density or pressure stays within this factor of the particle's
+/// own value. The contact pressure does work on the particle through its own velocity
+/// (`de_i ∝ p* (v_i − v*)·G`), so an interface state the particle's thermodynamics cannot
+/// reach drains its energy: at a contact of density ratio 10³ with a 10⁷ pressure jump
+/// (LeBlanc's tube) a van Leer slope hands the light particle up to the heavy side's
+/// pressure, the particle does that work as it is pushed away, and its energy falls to zero
+/// within a few steps. Smooth data (neighbour ratios near 1) never meet the bound; across
+/// a jump of more than 3:1 between two particles the reconstruction tends to first order.
+pub const RECONSTRUCTION_RATIO: f64 = 2.0;
+
+/// `value` clamped to `[own/R, own·R]` ([`RECONSTRUCTION_RATIO`]) when `own > 0`; values
+/// of non-positive quantities (a solid's pressure in tension) are left to the limiter.
+#[inline(always)]
+fn within_ratio(value: f64, own: f64) -> f64 {
+    if own > 0.0 {
+        value.clamp(own / RECONSTRUCTION_RATIO, own * RECONSTRUCTION_RATIO)
+    } else {
+        value
+    }
+}
+
 /// Contact SPH with the pair Riemann solver `R`, first (`ORDER = 1`) or second (`ORDER = 2`)
 /// order, with (`CORRECTED = true`) or without the kernel-gradient correction.
 ///
@@ -85,15 +106,15 @@ impl<R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Csph<R, ORDER, CORR
             let (d_rho, d_p, d_u) = (0.5 * (j.rho - i.rho), 0.5 * (j.p - i.p), 0.5 * (uj - ui));
             (
                 Side {
-                    rho: i.rho + lim.limit(slope(&i.grad_rho), d_rho),
+                    rho: within_ratio(i.rho + lim.limit(slope(&i.grad_rho), d_rho), i.rho),
                     u: ui + lim.limit(u_slope(&i.grad_v), d_u),
-                    p: i.p + lim.limit(slope(&i.grad_p), d_p),
+                    p: within_ratio(i.p + lim.limit(slope(&i.grad_p), d_p), i.p),
                     c: ci,
                 },
                 Side {
-                    rho: j.rho - lim.limit(slope(&j.grad_rho), d_rho),
+                    rho: within_ratio(j.rho - lim.limit(slope(&j.grad_rho), d_rho), j.rho),
                     u: uj - lim.limit(u_slope(&j.grad_v), d_u),
-                    p: j.p - lim.limit(slope(&j.grad_p), d_p),
+                    p: within_ratio(j.p - lim.limit(slope(&j.grad_p), d_p), j.p),
                     c: cj,
                 },
             )
