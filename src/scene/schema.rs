@@ -842,6 +842,42 @@ pub enum VelocityField {
     },
 }
 
+/// A density field that replaces a region's uniform density: `ρ(x) = rho + δρ(x)`. The
+/// lattice is the region's (uniform spacing), so the particle masses follow `ρ(x)`; with `p`
+/// given, every particle gets the energy of that pressure at its own density.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DensityField {
+    /// `δρ = amplitude · sin(wavenumber · x[axis] + phase)` (Shu & Osher's entropy wave:
+    /// amplitude 0.2, wavenumber 5).
+    Sine {
+        /// Amplitude, |amplitude| < rho (the density stays positive).
+        amplitude: f64,
+        /// Wavenumber (radians per unit length).
+        wavenumber: f64,
+        /// Axis the wave varies along; default 0.
+        #[serde(default)]
+        axis: usize,
+        /// Phase (radians); default 0.
+        #[serde(default)]
+        phase: f64,
+    },
+}
+
+impl DensityField {
+    /// The density at `x` of a region whose base density is `rho`.
+    pub fn density(&self, rho: f64, x: &[f64; 3]) -> f64 {
+        match self {
+            DensityField::Sine {
+                amplitude,
+                wavenumber,
+                axis,
+                phase,
+            } => rho + amplitude * (wavenumber * x[*axis] + phase).sin(),
+        }
+    }
+}
+
 /// A vortex that sets a region's velocity and pressure (2D only).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -884,6 +920,9 @@ pub struct Region {
     /// Vortex setting velocity and pressure.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vortex: Option<Vortex>,
+    /// Density field replacing the uniform `rho` ([`DensityField`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density_field: Option<DensityField>,
 }
 
 impl Region {
@@ -1383,6 +1422,37 @@ impl Scene {
             if let Some(VelocityField::Radial { center, speed }) = &r.velocity_field {
                 c.vector(&format!("{key}.velocity_field.center"), center, dim)?;
                 c.finite(&format!("{key}.velocity_field.speed"), *speed)?;
+            }
+            if let Some(DensityField::Sine {
+                amplitude,
+                wavenumber,
+                axis,
+                phase,
+            }) = &r.density_field
+            {
+                let fk = format!("{key}.density_field");
+                c.finite(&format!("{fk}.amplitude"), *amplitude)?;
+                c.finite(&format!("{fk}.wavenumber"), *wavenumber)?;
+                c.finite(&format!("{fk}.phase"), *phase)?;
+                if *axis >= dim {
+                    return Err(c.fail(
+                        &format!("{fk}.axis"),
+                        format!("axis {axis} does not exist in dimension {dim}"),
+                    ));
+                }
+                if amplitude.abs() >= r.rho {
+                    return Err(c.fail(
+                        &format!("{fk}.amplitude"),
+                        format!(
+                            "|amplitude| = {} must be less than rho = {}: the density would reach zero",
+                            amplitude.abs(),
+                            r.rho
+                        ),
+                    ));
+                }
+                if r.vortex.is_some() {
+                    return Err(c.fail(&fk, "a vortex sets its own state: give `density_field` or `vortex`, not both"));
+                }
             }
             if let Some(Vortex::Gresho { center }) = &r.vortex {
                 if dim != 2 {

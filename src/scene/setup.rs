@@ -414,6 +414,17 @@ pub fn build_particles(
                 out.v[p] = if r > 0.0 { d.map(|c| speed * c / r) } else { [0.0; 3] };
             }
         }
+        if let Some(field) = &region.density_field {
+            for p in start..out.len() {
+                let rho = field.density(region.rho, &out.x[p]);
+                // the site's volume is the lattice's: m/ρ was it at the base density
+                out.m[p] *= rho / region.rho;
+                out.rho[p] = rho;
+                if let (None, Some(pressure)) = (region.e, region.p) {
+                    out.e[p] = pressure_to_energy(rho, pressure)?;
+                }
+            }
+        }
         if let Some(Vortex::Gresho { center }) = &region.vortex {
             for p in start..out.len() {
                 let dx = out.x[p][0] - center[0];
@@ -755,6 +766,32 @@ mod tests {
                 assert_eq!(*e, base);
             }
         }
+    }
+
+    #[test]
+    fn a_density_field_sets_density_mass_and_energy_per_particle() {
+        let text = "dimension = 1\nt_end = 1.0\n[domain]\nmin = [-1.0]\nmax = [1.0]\n\
+                    [lattice]\nspacing = 0.01\n\
+                    [[materials]]\nname = \"gas\"\neos = { kind = \"ideal_gas\", gamma = 1.4 }\n\
+                    [[regions]]\nmaterial = \"gas\"\nshape = { kind = \"box\", min = [-1.0], max = [1.0] }\nrho = 1.0\np = 1.0\n\
+                    density_field = { kind = \"sine\", amplitude = 0.2, wavenumber = 5.0 }\n";
+        let s = parse_scene(text, "t.toml", &[]).unwrap().scene;
+        let p = build_particles(&s, &ideal).unwrap();
+        assert_eq!(p.len(), 200);
+        for i in 0..p.len() {
+            let rho = 1.0 + 0.2 * (5.0 * p.x[i][0]).sin();
+            // round-off only: the lattice volume is the spacing, e = p / ((γ − 1) ρ)
+            assert!(rel(p.rho[i], rho) < 1e-14);
+            assert!(rel(p.m[i], rho * 0.01) < 1e-12);
+            assert!(rel(p.e[i], 1.0 / (0.4 * rho)) < 1e-12);
+        }
+        // a wave that would reach zero density is refused, naming the key
+        let bad = text.replace("amplitude = 0.2", "amplitude = 1.5");
+        let err = parse_scene(&bad, "t.toml", &[]).err().expect("|amplitude| >= rho").to_string();
+        assert!(err.contains("density_field.amplitude") && err.contains("reach zero"), "{err}");
+        let bad = text.replace("wavenumber = 5.0", "wavenumber = 5.0, axis = 1");
+        let err = parse_scene(&bad, "t.toml", &[]).err().expect("axis 1 in 1D").to_string();
+        assert!(err.contains("density_field.axis"), "{err}");
     }
 
     #[test]
