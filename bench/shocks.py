@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Shocked states against exact solutions, per particle (issue 26): Sod, Toro 3, the wall
 shock (planar Noh), tin on a wall and LeBlanc at three or four resolutions, for each density
-update (method.density = kernel_sum | continuity); Shu-Osher against a run at half the
-finest spacing (its plateau column is the short-wave train's peak density against the
-reference's, its L1*n column the L1 in that train, 0.5 < x < 2.3).
+update (method.density = kernel_sum | continuity); Shu-Osher and Woodward-Colella against a
+run of the default method at half the finest spacing (their plateau column is the peak
+density of the feature, Shu-Osher's short-wave train 0.5 < x < 2.3 and Woodward-Colella's
+shell 0.6 < x < 0.9, against the reference's; their L1*n column the L1 in that feature).
 
     python3 bench/shocks.py [--bin target/release/csph] [--only sod,toro3] [--modes kernel_sum]
 
@@ -58,11 +59,16 @@ CASES = {
                 lambda rows, s: riemann_case(rows, 5 / 3, (1, 0, 2 / 30), (1e-3, 0, 2 / 3 * 1e-7), 6.0, 3.0, 4.0, 1 / s)),
     "wall_shock": ("wall_shock.toml", [0.0025, 0.00125, 0.000625], None),
     "tin_wall": ("tin_wall.toml", [2e-6, 1e-6, 5e-7], None),
-    # no exact solution: against a run at 1/2 the finest spacing (SHU_OSHER_REFERENCE)
+    # no exact solution: against a run at 1/2 the finest spacing (REFERENCE)
     "shu_osher": ("shu_osher.toml", [0.01, 0.005, 0.0025], None),
+    "woodward_colella": ("woodward_colella.toml", [0.0025, 0.00125, 0.000625], None),
 }
 
-SHU_OSHER_REFERENCE = 0.00125
+# case: (reference spacing, L1 window, window of the feature whose peak is compared)
+REFERENCE = {
+    "shu_osher": (0.00125, (-4.5, 4.5), (0.5, 2.3)),
+    "woodward_colella": (0.0003125, (0.0, 1.0), (0.6, 0.9)),
+}
 
 
 def interpolate(ref, x):
@@ -82,17 +88,16 @@ def interpolate(ref, x):
     return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
 
 
-def shu_osher_case(rows, ref):
-    """Per-particle L1(rho) against the reference over [-4.5, 4.5], the peak density of the
-    short-wave train behind the shock (0.5 < x < 2.3) relative to the reference's, and L1
-    in that train."""
+def reference_case(rows, ref, win, feature):
+    """Per-particle L1(rho) against the reference run over `win`, the peak density in
+    `feature` relative to the reference's, and the L1 in `feature`."""
     pts = [(float(r["x"]), float(r["rho"])) for r in rows]
-    win = [(x, r) for x, r in pts if -4.5 < x < 4.5]
-    l1 = sum(abs(r - interpolate(ref, x)) for x, r in win) / len(win)
-    train = [(x, r) for x, r in pts if 0.5 < x < 2.3]
-    peak = max(r for _, r in train) / max(r for x, r in ref if 0.5 < x < 2.3) - 1
-    l1_train = sum(abs(r - interpolate(ref, x)) for x, r in train) / len(train)
-    return peak, l1, l1_train
+    inside = [(x, r) for x, r in pts if win[0] < x < win[1]]
+    l1 = sum(abs(r - interpolate(ref, x)) for x, r in inside) / len(inside)
+    part = [(x, r) for x, r in pts if feature[0] < x < feature[1]]
+    peak = max(r for _, r in part) / max(r for x, r in ref if feature[0] < x < feature[1]) - 1
+    l1_part = sum(abs(r - interpolate(ref, x)) for x, r in part) / len(part)
+    return peak, l1, l1_part
 
 
 def main():
@@ -106,14 +111,16 @@ def main():
     for name in a.only.split(","):
         scene, spacings, analyse = CASES[name]
         ref = None
-        if name == "shu_osher":
+        if name in REFERENCE:
+            spacing = REFERENCE[name][0]
             with tempfile.TemporaryDirectory() as out:
-                summ, err = run(a.bin, scene, out, [f"lattice.spacing={SHU_OSHER_REFERENCE}"])
+                summ, err = run(a.bin, scene, out, [f"lattice.spacing={spacing}"])
                 if summ is None:
-                    print(f"| shu_osher | reference | {SHU_OSHER_REFERENCE:g} | failed: {err[0]} | | | | |")
+                    print(f"| {name} | reference | {spacing:g} | failed: {err[0]} | | | | |")
                     continue
                 ref = sorted((float(r["x"]), float(r["rho"])) for r in rows_of(out))
-                print(f"| shu_osher | reference (default) | {SHU_OSHER_REFERENCE:g} | | | | "
+                peak = max(r for x, r in ref if REFERENCE[name][2][0] < x < REFERENCE[name][2][1])
+                print(f"| {name} | reference (default), peak {peak:.3f} | {spacing:g} | | | | "
                       f"{summ['energy_drift']:.1e} | {summ['wall_s']:.2f} |", flush=True)
         for mode in a.modes.split(","):
             for s in spacings:
@@ -126,10 +133,10 @@ def main():
                     if name == "wall_shock":
                         sel = [float(r["rho"]) for r in rows if 0.05 < float(r["x"]) < 0.15]
                         plateau, l1, l1n = sum(sel) / len(sel) / 4.0 - 1, float("nan"), float("nan")
-                    elif name == "shu_osher":
-                        # plateau column: the train's peak against the reference's; L1*n
-                        # column: L1 in the train
-                        plateau, l1, l1n = shu_osher_case(rows, ref)
+                    elif name in REFERENCE:
+                        # plateau column: the feature's peak against the reference's; L1*n
+                        # column: the L1 in the feature
+                        plateau, l1, l1n = reference_case(rows, ref, *REFERENCE[name][1:])
                     elif name == "tin_wall":
                         v = summ["validation"]
                         plateau, l1, l1n = v["mean_p"] / v["exact_p"] - 1, v["l1_rho"], float("nan")

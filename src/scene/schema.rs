@@ -1451,7 +1451,10 @@ impl Scene {
                     ));
                 }
                 if r.vortex.is_some() {
-                    return Err(c.fail(&fk, "a vortex sets its own state: give `density_field` or `vortex`, not both"));
+                    return Err(c.fail(
+                        &fk,
+                        "a vortex sets its own state: give `density_field` or `vortex`, not both",
+                    ));
                 }
             }
             if let Some(Vortex::Gresho { center }) = &r.vortex {

@@ -149,8 +149,9 @@ fn cold_gas_cannot_jump_through_a_wall() {
 
 /// Classic SPH on the 3D Sedov blast: with the continuity equation it stops at 30³ with a
 /// negative density (step 216, measured) and at 20³ ends with L1(v) = 3.0 (a broken blast);
-/// with the kernel-sum density, whose value `κ m Σ W` cannot go negative, it reaches t_end
-/// at 20³ with L1(ρ) = 0.274 (measured; 0.254 at 30³).
+/// with the kernel-sum density (the default), whose value `κ m Σ W` cannot go negative, it
+/// reaches t_end at 20³ with a per-particle L1(ρ) of 0.331 and L1(v) 0.571 (measured; bounds
+/// 40 % above).
 #[test]
 fn classic_sph_runs_a_small_3d_sedov_blast_with_the_kernel_sum() {
     let o = run(
@@ -169,9 +170,9 @@ fn classic_sph_runs_a_small_3d_sedov_blast_with_the_kernel_sum() {
         v.min_p
     );
     assert!(
-        v.l1_rho < 0.35 && v.l1_v < 1.0,
-        "L1(rho) {}, L1(v) {}",
-        v.l1_rho,
+        v.l1_rho_particle < 0.47 && v.l1_v < 0.8,
+        "L1(rho) per particle {}, L1(v) {}",
+        v.l1_rho_particle,
         v.l1_v
     );
 }

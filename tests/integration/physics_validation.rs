@@ -10,8 +10,13 @@
 use crate::common::run_bundled as run;
 use csph::run::RunOutcome;
 
+/// The per-particle L1(ρ) (the mean of |ρ − ρ_exact| over the window's particles): the
+/// volume-weighted figure gives the dense shells, where the error sits, the least weight.
 fn l1_rho(o: &RunOutcome) -> f64 {
-    o.validation.as_ref().expect("scene declares an exact solution").l1_rho
+    o.validation
+        .as_ref()
+        .expect("scene declares an exact solution")
+        .l1_rho_particle
 }
 
 /// Every field finite, density and pressure positive (an ideal gas cannot have p < 0).
@@ -32,15 +37,15 @@ fn assert_physical(o: &RunOutcome, what: &str) {
 /// converging at a stated order.
 #[test]
 fn sod_converges_for_every_method() {
-    // (method overrides, bound on L1(ρ) at spacing 0.00125, minimum observed order)
-    // measured: sph 1.09e-2 (order 0.45), csph-o1 1.02e-2 (0.61), csph-o2 3.76e-3 (0.80),
-    // csph-o2 hllc 3.33e-3 (0.88); classic SPH without the gradient correction converges
-    // slowest (its lattice normalisation error of 2 % biases the plateaus at every h).
+    // (method overrides, bound on the per-particle L1(ρ) at spacing 0.00125, minimum
+    // observed order). Measured (kernel-sum density, compatible energy): sph 4.44e-3 (order
+    // 0.68), csph-o1 6.12e-3 (0.79), csph-o2 2.59e-3 (1.00), csph-o2 hllc 2.59e-3 (1.00);
+    // bounds 40 % above.
     let cases: [(&[&str], f64, f64); 4] = [
-        (&["method.scheme=\"sph\""], 1.4e-2, 0.35),
-        (&["method.order=1"], 1.3e-2, 0.45),
-        (&["method.order=2"], 5.0e-3, 0.6),
-        (&["method.order=2", "method.riemann=\"hllc\""], 4.5e-3, 0.6),
+        (&["method.scheme=\"sph\""], 6.2e-3, 0.5),
+        (&["method.order=1"], 8.6e-3, 0.6),
+        (&["method.order=2"], 3.6e-3, 0.8),
+        (&["method.order=2", "method.riemann=\"hllc\""], 3.6e-3, 0.8),
     ];
     for (method, bound, min_order) in cases {
         let errors: Vec<f64> = ["0.005", "0.0025", "0.00125"]
@@ -72,8 +77,8 @@ fn sod_converges_for_every_method() {
     }
 }
 
-/// The pair interactions conserve mass and momentum exactly, and the KDK integrator keeps
-/// the total energy to its (second-order) truncation error.
+/// The pair interactions conserve mass and momentum exactly, and the compatible energy
+/// update the total energy to round-off.
 #[test]
 fn sod_conserves_mass_momentum_and_energy() {
     let o = run("sod.toml", &[]);
@@ -81,23 +86,24 @@ fn sod_conserves_mass_momentum_and_energy() {
     // momentum: a sum of antisymmetric pair terms; ~1e-16 per step accumulates to ~1e-14
     assert!(s.momentum_drift < 1e-13, "momentum drift {:e}", s.momentum_drift);
     assert_eq!(s.mass_drift, 0.0, "particle masses are constant");
-    // energy: KDK is exact for the pair exchange but not in time; measured 9e-6 at cfl 0.3
-    assert!(s.energy_drift < 5e-5, "energy drift {:e}", s.energy_drift);
+    // energy: measured 3.9e-15 (the rate form of the energy equation drifted by 9e-6)
+    assert!(s.energy_drift < 1e-12, "energy drift {:e}", s.energy_drift);
 }
 
 /// Toro's 123 problem (two rarefactions, p* = 0.00189) and the 1000:0.01 blast stay
 /// positive and finite, and are accurate to a stated bound.
 #[test]
 fn toro_hard_cases_stay_positive() {
-    // (scene, method, bound): measured toro2 o1 2.5e-2, o2 1.8e-2; toro3 o1 1.3e-1 (the thin
-    // shocked shell, ρ = 6 over 0.05, is smeared at first order), o2 2.2e-2, hllc similar
+    // (scene, method, bound on the per-particle L1(ρ)): measured toro2 o1 1.46e-2, o2
+    // 5.04e-3, hllc 5.02e-3; toro3 o1 5.48e-2 (the thin shocked shell, ρ = 6 over 0.05, is
+    // smeared at first order), o2 2.93e-2, hllc 3.09e-2; bounds 40 % above
     let cases: [(&str, &[&str], f64); 6] = [
-        ("toro2.toml", &["method.order=1"], 3.5e-2),
-        ("toro2.toml", &["method.order=2"], 2.5e-2),
-        ("toro2.toml", &["method.riemann=\"hllc\""], 2.5e-2),
-        ("toro3.toml", &["method.order=1"], 1.8e-1),
-        ("toro3.toml", &["method.order=2"], 3.0e-2),
-        ("toro3.toml", &["method.riemann=\"hllc\""], 3.0e-2),
+        ("toro2.toml", &["method.order=1"], 2.1e-2),
+        ("toro2.toml", &["method.order=2"], 7.1e-3),
+        ("toro2.toml", &["method.riemann=\"hllc\""], 7.1e-3),
+        ("toro3.toml", &["method.order=1"], 7.7e-2),
+        ("toro3.toml", &["method.order=2"], 4.1e-2),
+        ("toro3.toml", &["method.riemann=\"hllc\""], 4.3e-2),
     ];
     for (scene, method, bound) in cases {
         let o = run(scene, method);
@@ -133,23 +139,26 @@ fn noh_2d_and_3d_stay_positive_with_the_right_shock() {
     let plateau = sum / n as f64;
     assert!((plateau / 16.0 - 1.0).abs() < 0.25, "2D post-shock density {plateau}");
     assert!(outside < 0.1, "2D pre-shock density off by {outside}");
-    assert!(l1_rho(&o) < 1.3, "2D L1(rho) = {}", l1_rho(&o)); // measured 0.94
+    // per particle over r ∈ [0, 0.35], the centre included: measured 0.52
+    assert!(l1_rho(&o) < 0.73, "2D L1(rho) = {}", l1_rho(&o));
 
     let o3 = run("noh3d.toml", &["lattice.spacing=0.06"]);
     assert_physical(&o3, "noh3d");
-    assert!(l1_rho(&o3) < 5.0, "3D L1(rho) = {}", l1_rho(&o3)); // measured 3.6 (post-shock ρ = 64)
+    // per particle over r ∈ [0, 0.25]: measured 6.5 (post-shock ρ = 64, the centre's dip in)
+    assert!(l1_rho(&o3) < 9.1, "3D L1(rho) = {}", l1_rho(&o3));
 }
 
 /// Sedov–Taylor in 2D: the blast wave is where the similarity solution puts it and the
 /// density profile is within a stated L1 of the exact one.
 #[test]
 fn sedov_2d_blast_radius_and_profile() {
-    // the bundled spacing, 30 spacings to the front: measured L1(ρ) = 0.152 (post-shock
-    // ρ = 4, the peak is smeared over ~2 h). At 0.02 (15 spacings) the kernel-sum density
-    // gives 0.33 and the continuity density 0.21: the sum needs the shell resolved.
+    // the bundled spacing, 30 spacings to the front: measured per-particle L1(ρ) = 0.296
+    // (volume-weighted 0.152; post-shock ρ = 4, the peak is smeared over ~2 h). At 0.02 (15
+    // spacings) the kernel-sum density gives 0.56 (volume-weighted 0.33) and the continuity
+    // density 0.29 (0.21): the sum needs the shell resolved.
     let o = run("sedov2d.toml", &[]);
     assert_physical(&o, "sedov2d");
-    assert!(l1_rho(&o) < 0.2, "L1(rho) = {}", l1_rho(&o));
+    assert!(l1_rho(&o) < 0.41, "L1(rho) = {}", l1_rho(&o));
     // shock radius: the radius of the densest particle, exact R = 0.30 at t_end; the peak
     // sits within about one smoothing length (h ≈ 0.02) behind the front
     let snap = &o.snapshot;
@@ -186,22 +195,23 @@ fn tin_on_a_wall_reaches_the_hugoniot_pressure() {
     let o = run("tin_wall.toml", &[]);
     let v = o.validation.expect("hugoniot");
     let (m, e) = (v.mean_p.expect("shocked particles"), v.exact_p.expect("exact"));
-    // measured −1.1 %: the potential wall and the smeared shock; 3 % is the tolerance
+    // measured +0.14 % (kernel-sum density; −1.0 % with the continuity density): 3 % is the
+    // tolerance of the potential wall and the smeared shock
     assert!((m / e - 1.0).abs() < 0.03, "mean shocked pressure {m:e} vs {e:e}");
 }
 
 /// Toro's tests 1, 4 and 5 (second-order CSPH, the scene defaults) and a coarse 3D Sedov blast
-/// against their exact solutions. Measured: toro1 6.3e-3, toro4 2.0e-2, toro5 2.9e-1 (its
-/// density reaches ≈ 23 behind the colliding shocks, so this is ≈ 2 %), Sedov 3D at 20³
-/// particles 0.24 (post-shock ρ = 4, the shell is 2 spacings thick at this resolution); the
-/// bounds allow 40 % above the measured values.
+/// against their exact solutions, per particle. Measured: toro1 5.2e-3, toro4 2.8e-2, toro5
+/// 7.7e-2 (its density reaches ≈ 23 behind the colliding shocks, so this is < 1 %), Sedov
+/// 3D at 20³ particles 0.35 (post-shock ρ = 4, the shell is 2 spacings thick at this
+/// resolution); the bounds allow 40 % above the measured values.
 #[test]
 fn toro_1_4_5_and_sedov_3d_match_their_exact_solutions() {
     for (scene, overrides, bound) in [
-        ("toro1.toml", &[][..], 9.0e-3),
-        ("toro4.toml", &[][..], 2.8e-2),
-        ("toro5.toml", &[][..], 4.0e-1),
-        ("sedov3d.toml", &["lattice.spacing=0.05"][..], 0.34),
+        ("toro1.toml", &[][..], 7.3e-3),
+        ("toro4.toml", &[][..], 3.9e-2),
+        ("toro5.toml", &[][..], 0.11),
+        ("sedov3d.toml", &["lattice.spacing=0.05"][..], 0.49),
     ] {
         let o = run(scene, overrides);
         assert_physical(&o, scene);
