@@ -484,10 +484,11 @@ p = 0.1
             // the load-balancing benchmark scenes have no closed-form solution, and the solid
             // scenes without one are checked by tests/integration/solid_validation.rs against
             // acoustic estimates or published records; every other scene must declare its
-            // reference (Shu–Osher has no closed form either: bench/shocks.py compares it
-            // with a converged run)
+            // reference (Shu–Osher and Woodward–Colella have no closed form either:
+            // bench/shocks.py compares them with a converged run)
             let benchmark_only = [
                 "shu_osher.toml",
+                "woodward_colella.toml",
                 "balance_static.toml",
                 "jet_groove.toml",
                 "al_spall.toml",
