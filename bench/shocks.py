@@ -7,6 +7,7 @@ density of the feature, Shu-Osher's short-wave train 0.5 < x < 2.3 and Woodward-
 shell 0.6 < x < 0.9, against the reference's; their L1*n column the L1 in that feature).
 
     python3 bench/shocks.py [--bin target/release/csph] [--only sod,toro3] [--modes kernel_sum]
+                            [--set method.limiter=van_leer ...]
 
 Per case it prints: the per-particle mean error of the shocked plateau (signed, %), the
 per-particle L1(rho) in the window and L1*n (n: particles per unit length of the left state),
@@ -105,6 +106,7 @@ def main():
     ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "csph"))
     ap.add_argument("--only", default=",".join(CASES))
     ap.add_argument("--modes", default="kernel_sum,continuity")
+    ap.add_argument("--set", action="append", default=[], help="extra scene overrides (key=value)")
     a = ap.parse_args()
     print("| case | density | spacing | plateau error | L1(rho) | L1*n | energy drift | wall s |")
     print("|---|---|---|---|---|---|---|---|")
@@ -125,7 +127,7 @@ def main():
         for mode in a.modes.split(","):
             for s in spacings:
                 with tempfile.TemporaryDirectory() as out:
-                    summ, err = run(a.bin, scene, out, [f"lattice.spacing={s}", f"method.density={mode}"])
+                    summ, err = run(a.bin, scene, out, [f"lattice.spacing={s}", f"method.density={mode}"] + a.set)
                     if summ is None:
                         print(f"| {name} | {mode} | {s:g} | failed: {err[0]} | | | | |")
                         continue

@@ -140,8 +140,28 @@ pub const CSPH_O2_UNCORRECTED: MethodSpec = MethodSpec {
     ],
 };
 
+/// CSPH, second order, acoustic, with the continuity-equation density instead of the
+/// default kernel sum (what the kernel sum changes, in error and in time).
+pub const CSPH_O2_CONTINUITY: MethodSpec = MethodSpec {
+    label: "csph-acoustic-o2-continuity",
+    order: Some(2),
+    overrides: &[
+        "method.scheme=csph",
+        "method.riemann=acoustic",
+        "method.order=2",
+        "method.density=continuity",
+    ],
+};
+
 /// The methods the precision sweep compares.
-pub const PRECISION_METHODS: [MethodSpec; 5] = [SPH, CSPH_O1, CSPH_O2, CSPH_HLLC_O2, CSPH_O2_UNCORRECTED];
+pub const PRECISION_METHODS: [MethodSpec; 6] = [
+    SPH,
+    CSPH_O1,
+    CSPH_O2,
+    CSPH_HLLC_O2,
+    CSPH_O2_UNCORRECTED,
+    CSPH_O2_CONTINUITY,
+];
 /// The methods the throughput benchmark times.
 pub const THROUGHPUT_METHODS: [MethodSpec; 4] = [SPH, CSPH_O1, CSPH_O2, CSPH_HLLC_O2];
 
@@ -363,7 +383,10 @@ fn precision_run(
     // a scene that does not load is a mistake in this benchmark, not a result: stop
     let loaded =
         load_scene(path, overrides).with_context(|| format!("loading {} for {}", path.display(), method.label))?;
-    let label = method_choice(&loaded.scene).label();
+    let mut label = method_choice(&loaded.scene).label();
+    if loaded.scene.method.density == csph_physics::density::DensityUpdate::Continuity {
+        label.push_str("-continuity");
+    }
     if label != method.label {
         eprintln!("note: {} runs as '{label}'", method.label);
     }

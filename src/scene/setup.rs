@@ -787,19 +787,19 @@ mod tests {
         }
         // a wave that would reach zero density is refused, naming the key
         let bad = text.replace("amplitude = 0.2", "amplitude = 1.5");
-        let err = parse_scene(&bad, "t.toml", &[])
-            .err()
-            .expect("|amplitude| >= rho")
-            .to_string();
+        let Err(err) = parse_scene(&bad, "t.toml", &[]) else {
+            panic!("|amplitude| >= rho accepted")
+        };
+        let err = err.to_string();
         assert!(
             err.contains("density_field.amplitude") && err.contains("reach zero"),
             "{err}"
         );
         let bad = text.replace("wavenumber = 5.0", "wavenumber = 5.0, axis = 1");
-        let err = parse_scene(&bad, "t.toml", &[])
-            .err()
-            .expect("axis 1 in 1D")
-            .to_string();
+        let Err(err) = parse_scene(&bad, "t.toml", &[]) else {
+            panic!("axis 1 in 1D accepted")
+        };
+        let err = err.to_string();
         assert!(err.contains("density_field.axis"), "{err}");
     }
 
