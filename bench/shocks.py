@@ -3,8 +3,9 @@
 shock (planar Noh), tin on a wall and LeBlanc at three or four resolutions, for each density
 update (method.density = kernel_sum | continuity); Shu-Osher and Woodward-Colella against a
 run of the default method at half the finest spacing (their plateau column is the peak
-density of the feature, Shu-Osher's short-wave train 0.5 < x < 2.3 and Woodward-Colella's
-shell 0.6 < x < 0.9, against the reference's; their L1*n column the L1 in that feature).
+density of the feature against the reference's: Shu-Osher's short-wave train 0.5 < x < 2.3
+(its peak) and Woodward-Colella's shell 0.768 < x < 0.795 (its mean); their L1*n column
+the L1 in that feature).
 
     python3 bench/shocks.py [--bin target/release/csph] [--only sod,toro3] [--modes kernel_sum]
                             [--set method.limiter=van_leer ...]
@@ -61,14 +62,16 @@ CASES = {
     "wall_shock": ("wall_shock.toml", [0.0025, 0.00125, 0.000625], None),
     "tin_wall": ("tin_wall.toml", [2e-6, 1e-6, 5e-7], None),
     # no exact solution: against a run at 1/2 the finest spacing (REFERENCE)
-    "shu_osher": ("shu_osher.toml", [0.01, 0.005, 0.0025], None),
+    "shu_osher": ("shu_osher.toml", [0.02, 0.01, 0.005], None),
     "woodward_colella": ("woodward_colella.toml", [0.0025, 0.00125, 0.000625], None),
 }
 
-# case: (reference spacing, L1 window, window of the feature whose peak is compared)
+# case: (reference spacing, L1 window, feature window, how the feature is compared: its
+# peak density, or its mean density where a one-particle spike at a contact would decide
+# the peak: Woodward-Colella's shell between the contact at x ~ 0.765 and the shock)
 REFERENCE = {
-    "shu_osher": (0.00125, (-4.5, 4.5), (0.5, 2.3)),
-    "woodward_colella": (0.0003125, (0.0, 1.0), (0.6, 0.9)),
+    "shu_osher": (0.0025, (-4.5, 4.5), (0.5, 2.3), max),
+    "woodward_colella": (0.0003125, (0.0, 1.0), (0.768, 0.795), lambda v: sum(v) / len(v)),
 }
 
 
@@ -89,14 +92,15 @@ def interpolate(ref, x):
     return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
 
 
-def reference_case(rows, ref, win, feature):
-    """Per-particle L1(rho) against the reference run over `win`, the peak density in
-    `feature` relative to the reference's, and the L1 in `feature`."""
+def reference_case(rows, ref, win, feature, measure):
+    """Per-particle L1(rho) against the reference run over `win`, the feature's measure
+    (peak or mean density in `feature`) relative to the reference's, and the L1 in
+    `feature`."""
     pts = [(float(r["x"]), float(r["rho"])) for r in rows]
     inside = [(x, r) for x, r in pts if win[0] < x < win[1]]
     l1 = sum(abs(r - interpolate(ref, x)) for x, r in inside) / len(inside)
     part = [(x, r) for x, r in pts if feature[0] < x < feature[1]]
-    peak = max(r for _, r in part) / max(r for x, r in ref if feature[0] < x < feature[1]) - 1
+    peak = measure([r for _, r in part]) / measure([r for x, r in ref if feature[0] < x < feature[1]]) - 1
     l1_part = sum(abs(r - interpolate(ref, x)) for x, r in part) / len(part)
     return peak, l1, l1_part
 
@@ -121,8 +125,10 @@ def main():
                     print(f"| {name} | reference | {spacing:g} | failed: {err[0]} | | | | |")
                     continue
                 ref = sorted((float(r["x"]), float(r["rho"])) for r in rows_of(out))
-                peak = max(r for x, r in ref if REFERENCE[name][2][0] < x < REFERENCE[name][2][1])
-                print(f"| {name} | reference (default), peak {peak:.3f} | {spacing:g} | | | | "
+                lo, hi = REFERENCE[name][2]
+                peak = REFERENCE[name][3]([r for x, r in ref if lo < x < hi])
+                top = max(r for x, r in ref if lo - 0.01 < x < hi)
+                print(f"| {name} | reference (default): feature {peak:.3f}, max {top:.3f} | {spacing:g} | | | | "
                       f"{summ['energy_drift']:.1e} | {summ['wall_s']:.2f} |", flush=True)
         for mode in a.modes.split(","):
             for s in spacings:

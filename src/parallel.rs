@@ -471,6 +471,16 @@ fn simulate_boxed<const D: usize>(
     summary.extra.insert("redos".into(), res.redos.into());
     summary.extra.insert("band_rounds".into(), res.band_rounds.into());
     summary.extra.insert("late_rebuilds".into(), res.late_rebuilds.into());
+    // particle-steps where the compatible energy update was held at its floor (all cells)
+    let floored = res.end_totals.as_ref().map_or(0, |t| t.energy_floored);
+    summary.extra.insert("energy_floored".into(), floored.into());
+    if floored > 0 {
+        tracing::warn!(
+            particle_steps = floored,
+            "the compatible energy update was held at its floor (a step's kinetic-energy error \
+             exceeded a particle's internal energy): energy is conserved only to the drift"
+        );
+    }
     summary.extra.insert(
         "compute_utilisation".into(),
         (compute / (res.wall_s * decomposition.threads as f64).max(1e-12)).into(),

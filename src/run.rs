@@ -507,10 +507,10 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     // (each adds energy: the drift shows by how much)
     summary
         .extra
-        .insert("energy_floored".into(), stepper.energy_floored.into());
-    if stepper.energy_floored > 0 {
+        .insert("energy_floored".into(), stepper.stats.energy_floored.into());
+    if stepper.stats.energy_floored > 0 {
         tracing::warn!(
-            particle_steps = stepper.energy_floored,
+            particle_steps = stepper.stats.energy_floored,
             drift = drift.energy,
             "the compatible energy update was held at its floor (a step's kinetic-energy error \
              exceeded a particle's internal energy): energy is conserved only to the drift"

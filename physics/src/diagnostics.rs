@@ -20,6 +20,11 @@ pub struct Totals<const D: usize> {
     pub potential: f64,
     /// A scale for momentum drift: Σ m (|v| + c) at the time of measurement.
     pub momentum_scale: f64,
+    /// Particle-steps so far in which the compatible energy update was held at its floor
+    /// (`StepperStats::energy_floored`; filled in by whoever owns the stepper, 0 from
+    /// [`Totals::of`]).
+    #[serde(default)]
+    pub energy_floored: u64,
 }
 
 impl<const D: usize> Default for Totals<D> {
@@ -31,6 +36,7 @@ impl<const D: usize> Default for Totals<D> {
             internal: 0.0,
             potential: 0.0,
             momentum_scale: 0.0,
+            energy_floored: 0,
         }
     }
 }
@@ -67,6 +73,7 @@ impl<const D: usize> Totals<D> {
             internal: self.internal + o.internal,
             potential: self.potential + o.potential,
             momentum_scale: self.momentum_scale + o.momentum_scale,
+            energy_floored: self.energy_floored + o.energy_floored,
         }
     }
 }

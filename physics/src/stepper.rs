@@ -36,7 +36,7 @@
 //! (it migrates with a particle as before). Where the step's kinetic-energy error exceeds
 //! what a particle holds (a cold particle struck hard in its first step, a fast one in a
 //! wall's barrier), the update is held at an admissible floor ([`COMPATIBLE_FLOOR`]) and
-//! counted ([`Stepper::energy_floored`]); conservation is then only as good as the drift.
+//! counted ([`StepperStats::energy_floored`]); conservation is then only as good as the drift.
 //!
 //! The time step is `dt = cfl · min_i min(h_i / v_sig,i, sqrt(h_i/|a_i|), ρ_i/|dρ_i/dt|, e_i/|de_i/dt|)`
 //! (the energy term only while e falls) and the walls' own limit.
@@ -151,6 +151,10 @@ pub struct StepperStats {
     pub pairs: usize,
     /// Own–halo pairs in the current list.
     pub halo_pairs: usize,
+    /// Particle-steps in which the compatible energy update was held at its admissible
+    /// floor ([`COMPATIBLE_FLOOR`]); each breaks exact energy conservation by the energy it
+    /// added.
+    pub energy_floored: u64,
 }
 
 /// Owns the scratch of a time step (pair lists, periodic images, half-step values); the
@@ -205,10 +209,6 @@ pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
     split: Option<usize>,
     /// Particles failed so far (damage).
     pub failures: u64,
-    /// Particle-steps in which the compatible energy update was held at its positivity
-    /// floor ([`COMPATIBLE_FLOOR`]); each breaks exact energy conservation by the energy
-    /// it added.
-    pub energy_floored: u64,
 }
 
 /// The compatible energy update of [`Stepper::kick`] keeps at least this fraction of a
@@ -269,7 +269,6 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             s_half: Vec::new(),
             split: None,
             failures: 0,
-            energy_floored: 0,
         })
     }
 
@@ -531,7 +530,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// an EOS whose energy must stay positive keeps [`COMPATIBLE_FLOOR`] of the predicted
     /// energy `e_pred`, any other falls back to `e_pred` (a state its EOS accepted in this
     /// step's state phase) when `(ρ, e_new)` is outside its range. Each such particle-step
-    /// is counted in [`Self::energy_floored`]: it breaks exact conservation by the energy it
+    /// is counted in [`StepperStats::energy_floored`]: it breaks exact conservation by the energy it
     /// adds.
     #[inline]
     fn admissible_energy(&mut self, material: usize, rho: f64, e_new: f64, e_pred: f64) -> f64 {
@@ -547,7 +546,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         };
         match fallback {
             Some(e) => {
-                self.energy_floored += 1;
+                self.stats.energy_floored += 1;
                 e
             }
             None => e_new,

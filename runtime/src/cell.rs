@@ -181,6 +181,7 @@ struct Saved<const D: usize> {
     p: Particles<D>,
     steps: u64,
     failures: u64,
+    energy_floored: u64,
 }
 
 /// Marks the messages of a redone step, so that none can be taken for the first attempt's.
@@ -289,6 +290,7 @@ where
         cell.stepper.stats_mut().rebuilds = a.rebuilds;
         cell.stepper.stats_mut().steps = a.steps;
         cell.stepper.set_failures(a.failures);
+        cell.stepper.stats_mut().energy_floored = a.energy_floored;
         cell.pool = Some(pool);
         cell.pending.push(Envelope {
             from: n_cells,
@@ -474,6 +476,7 @@ where
             rebuilds: self.stepper.stats().rebuilds,
             steps: self.stepper.stats().steps,
             failures: self.stepper.failures(),
+            energy_floored: self.stepper.stats().energy_floored,
             gradients: self.p.grad.is_some(),
             particles: ParticleBatch::of(&self.p),
             command,
@@ -591,6 +594,7 @@ where
         self.p = saved.p;
         self.stepper.stats_mut().steps = saved.steps;
         self.stepper.set_failures(saved.failures);
+        self.stepper.stats_mut().energy_floored = saved.energy_floored;
         self.stepper.invalidate();
         self.time -= cmd.dt;
         // whatever the step did at its end (a late rebuild) is undone with it
@@ -631,7 +635,10 @@ where
             };
             (dt, failing)
         };
-        let totals = cmd.want_totals.then(|| Totals::of(&self.p, self.stepper.walls()));
+        let totals = cmd.want_totals.then(|| Totals {
+            energy_floored: self.stepper.stats().energy_floored,
+            ..Totals::of(&self.p, self.stepper.walls())
+        });
         let probes: Vec<Option<ProbeSample>> = if cmd.probe {
             self.probes
                 .iter()
@@ -760,6 +767,7 @@ where
                 p: self.p.clone(),
                 steps: self.stepper.stats().steps,
                 failures: self.stepper.failures(),
+                energy_floored: self.stepper.stats().energy_floored,
             });
             self.book("keep state for a redo", Cat::Compute, t);
         }

@@ -572,6 +572,9 @@ pub struct Adoption<const D: usize> {
     pub steps: u64,
     /// Particles it saw fail so far (damage).
     pub failures: u64,
+    /// Particle-steps its compatible energy update was held at its floor so far.
+    #[serde(default)]
+    pub energy_floored: u64,
     /// Whether its particle store carries gradients.
     pub gradients: bool,
     /// Its particles.

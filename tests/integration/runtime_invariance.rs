@@ -379,3 +379,45 @@ fn energy_is_conserved_to_round_off_on_moving_cells() {
     used.dedup();
     assert!(used.len() >= 8, "only {} cells own particles", used.len());
 }
+
+/// Where the compatible energy update is held at its floor (the cold gas meeting the wall's
+/// barrier: 2 particle-steps, measured) both drivers count it in the summary, the same
+/// number on one cell and on four; a scene that never meets it reports 0.
+#[test]
+fn the_energy_floor_is_counted_by_both_drivers() {
+    let floored = |s: &csph::output::summary::Summary| s.extra.get("energy_floored").and_then(|v| v.as_u64());
+    let loaded = scene("wall_shock.toml", &[]);
+    let single = run_loaded(
+        &loaded,
+        &RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+    )
+    .expect("single-cell run");
+    let opts = ParallelOptions {
+        run: RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+        decomposition: DecompositionConfig {
+            cells: 4,
+            ..Default::default()
+        },
+        halo_delay: None,
+        emulate: None,
+    };
+    let par = run_parallel_loaded(&loaded, &opts).expect("parallel run");
+    let n = floored(&single.summary).expect("energy_floored in the summary");
+    assert!(n >= 1, "the wall shock meets the floor");
+    assert_eq!(floored(&par.outcome.summary), Some(n), "4 cells count the same");
+    let sod = run_loaded(
+        &scene("sod.toml", &[]),
+        &RunOptions {
+            no_output: true,
+            ..Default::default()
+        },
+    )
+    .expect("sod");
+    assert_eq!(floored(&sod.summary), Some(0));
+}
