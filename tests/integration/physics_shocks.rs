@@ -176,3 +176,51 @@ fn classic_sph_runs_a_small_3d_sedov_blast_with_the_kernel_sum() {
         v.l1_v
     );
 }
+
+/// Planar Noh without a wall (two cold streams colliding at x = 0): the shocked plateau
+/// (ρ = 4 over 0.05 < |x| < 0.15) within 1e-3 (measured −3e-6), the centre's heating, the
+/// energy of the two particles at x = 0 against the exact 1/2, below 1.3× (measured 1.13×;
+/// the same flow against the wall's barrier overheats its first particles 2.4×), and the
+/// total energy conserved to round-off (no wall, no floor: measured 1.2e-14).
+#[test]
+fn planar_noh_keeps_its_plateau_and_a_mild_centre() {
+    let o = run("noh1d.toml", &[]);
+    let e = plateau_error_abs(&o, (0.05, 0.15), 4.0);
+    assert!(e.abs() < 1e-3, "plateau error {e:e}");
+    let col = |name: &str| &o.snapshot.scalars.iter().find(|(n, _)| n == name).expect(name).1;
+    let (energy, x) = (col("e"), &o.snapshot.x);
+    let centre = (0..x.len())
+        .min_by(|&a, &b| x[a][0].abs().total_cmp(&x[b][0].abs()))
+        .expect("particles");
+    assert!(
+        energy[centre] / 0.5 < 1.3,
+        "centre energy {} against 0.5",
+        energy[centre]
+    );
+    assert!(
+        o.summary.energy_drift.abs() < 1e-11,
+        "drift {:e}",
+        o.summary.energy_drift
+    );
+}
+
+/// [`plateau_error`] over |x| in `(a, b)`.
+fn plateau_error_abs(o: &csph::run::RunOutcome, (a, b): (f64, f64), exact: f64) -> f64 {
+    let rho = &o
+        .snapshot
+        .scalars
+        .iter()
+        .find(|(n, _)| n == "rho")
+        .expect("rho column")
+        .1;
+    let sel: Vec<f64> = o
+        .snapshot
+        .x
+        .iter()
+        .zip(rho.iter())
+        .filter(|(x, _)| x[0].abs() > a && x[0].abs() < b)
+        .map(|(_, r)| *r)
+        .collect();
+    assert!(sel.len() > 5, "only {} particles", sel.len());
+    sel.iter().sum::<f64>() / sel.len() as f64 / exact - 1.0
+}
