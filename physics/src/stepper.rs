@@ -79,7 +79,7 @@ pub struct StepperConfig {
     pub skin: f64,
     /// Take the next step's size from the predicted state of this step (after the drift
     /// and the state phase, with the previous force pass's rates) instead of from the state
-    /// at the end of the step: [`Self::step_predicting_dt`]. A runtime can then reduce the
+    /// at the end of the step: [`Stepper::step_predicting_dt`]. A runtime can then reduce the
     /// global minimum while the force pass runs, without a per-step barrier.
     pub pipelined_dt: bool,
     /// The frame the skin test measures displacements in ([`SkinFrame`]).

@@ -643,7 +643,7 @@ impl Clocks {
     }
 
     /// `cpu_s` thread CPU seconds that endpoint `ep`'s actor spent in the transport are not
-    /// to be charged to it by its next [`ActorClock::charge`] (the transport charged them
+    /// to be charged to it by its next `ActorClock::charge` (the transport charged them
     /// itself, or the real transport does not do that work).
     pub fn exclude_cpu(&self, ep: usize, cpu_s: f64) {
         if let Some(a) = self.cpu_excluded.get(ep) {
