@@ -21,7 +21,8 @@
 //! * [`diagnostics`] — conserved totals and their drift.
 //! * [`strength`], [`damage`] — constitutive models for solids (von Mises, Johnson–Cook,
 //!   JH-2; Johnson–Cook damage, spall cutoff, the pair-density fracture rule) as pure
-//!   per-particle functions; not yet wired into the pair loop.
+//!   per-particle functions, which [`solid`] applies in the kicks and
+//!   [`scheme::solid`](crate::scheme) in the pair loop.
 #![warn(missing_docs)]
 
 pub mod boundary;

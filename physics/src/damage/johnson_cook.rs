@@ -20,8 +20,8 @@
 //!
 //! State: `damage`, `failed`. Output: `damage`, `failed`.
 //!
-//! Presets (D1…D5 from Johnson & Cook 1985 as listed in `REFERENCES.md`, marked **verify**
-//! there; T_melt from Johnson & Cook 1983): `steel_4340`: 0.05, 3.44, −2.12, 0.002, 0.61,
+//! Presets (D1…D5 from Johnson & Cook, Eng. Fract. Mech. 21 (1985) 31, Table 1, as quoted
+//! by a secondary source: **verify** against the paper; T_melt from Johnson & Cook 1983): `steel_4340`: 0.05, 3.44, −2.12, 0.002, 0.61,
 //! T_melt = 1793 K; `cu_ofhc`: 0.54, 4.89, −3.03, 0.014, 1.12, T_melt = 1356 K. T_room = 294 K.
 //! The OFHC copper five are corroborated by independent code inputs that quote them from the
 //! 1985 paper (BENCHMARKS.md, "Johnson–Cook damage"); the paper's own table was not read, and

@@ -14,7 +14,7 @@
 //! State: `failed`. Output: `failed` (and `damage` = 1 once failed).
 //!
 //! Presets:
-//! * `cu_ofhc`: σ_sp = 1.35 GPa (the value used by pyko for copper, `REFERENCES.md`).
+//! * `cu_ofhc`: σ_sp = 1.35 GPa (the value the pyko hydrocode uses for copper).
 //! * `al_5083_h116`: σ_sp = 0.81 GPa, the through-thickness average of Whelchel, Kennedy,
 //!   Dwivedi, Sanders & Thadhani, J. Appl. Phys. 113 (2013) 233504 (symmetric plate impact,
 //!   1.5–6.2 GPa; 0.95–1.06 GPa for thinner samples and other directions).

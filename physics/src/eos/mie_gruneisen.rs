@@ -1,8 +1,7 @@
 //! Mie–Grüneisen equation of state with a linear U_s–u_p Hugoniot as reference curve.
 //!
 //! Parameters and form follow Steinberg, *Equation of state and strength properties of
-//! selected materials*, LLNL UCRL-MA-106439 (1996) (the form used by Spheral and Uintah; see
-//! `REFERENCES.md`). With the compression η = 1 − ρ0/ρ:
+//! selected materials*, LLNL UCRL-MA-106439 (1996) (the form used by Spheral and Uintah). With the compression η = 1 − ρ0/ρ:
 //!
 //! * compression (η > 0): p = ρ0 c0² η (1 − Γ0 η/2)/(1 − s η)² + ρ0 Γ0 e,
 //! * tension (η ≤ 0): p = ρ0 c0² η + ρ0 Γ0 e.
@@ -247,7 +246,7 @@ mod tests {
 
     #[test]
     fn tin_on_a_rigid_wall_at_930_m_per_s() {
-        // REFERENCES.md: P ≈ 7287 · (2590 + 1.49·930) · 930 ≈ 27 GPa. Feed the Rankine–Hugoniot
+        // Hugoniot P = ρ0 (c0 + s u_p) u_p ≈ 7287 · (2590 + 1.49·930) · 930 ≈ 27 GPa. Feed the Rankine–Hugoniot
         // (ρ, e) into p(ρ, e): with the ρ0Γ0e form the Γ0 terms cancel exactly on the Hugoniot,
         // so the only error is round-off (1e-12 relative allows ~1e4 ulps for the cancellation
         // in 1 − sη).

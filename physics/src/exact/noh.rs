@@ -101,7 +101,7 @@ mod tests {
 
     #[test]
     fn post_shock_density_and_energy() {
-        // REFERENCES.md: γ = 5/3, u0 = 1, ρ0 = 1 gives 4 (1D), 16 (2D), 64 (3D) and e = 1/2.
+        // Noh (1987): γ = 5/3, u0 = 1, ρ0 = 1 gives 4 (1D), 16 (2D), 64 (3D) and e = 1/2.
         // The formula is evaluated exactly up to rounding: relative 1e-14.
         for (dim, rho) in [(1, 4.0), (2, 16.0), (3, 64.0)] {
             let w = noh(5.0 / 3.0, dim, 1.0, 1.0, 0.1, 0.6).unwrap();

@@ -549,7 +549,7 @@ mod tests {
         Primitive::new(rho, u, p)
     }
 
-    /// Toro's tests 1–5 (Table 4.1) with the published p*, u* (Table 4.3, via REFERENCES.md).
+    /// Toro's tests 1–5 (Table 4.1) with the published p*, u* (Toro 2009, Table 4.3).
     const TORO: [(Primitive, Primitive, f64, f64); 5] = [
         (
             Primitive::new(1.0, 0.0, 1.0),

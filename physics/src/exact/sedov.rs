@@ -41,8 +41,8 @@
 //! This covers the "standard" case of J. R. Kamm & F. X. Timmes, *On efficient generation of
 //! numerically robust Sedov solutions*, LA-UR-07-2849 (2007): every γ > 1 in one and two
 //! dimensions, and 1 < γ ≤ 7 in three (for γ > 7 a spherical blast has an evacuated core,
-//! which is not implemented). The ξ0 values agree with those in `REFERENCES.md` (which match
-//! their Table 4) to better than 1e-5; an independent integration of the three unreduced
+//! which is not implemented). The ξ0 values agree with Kamm & Timmes' Table 4 to better
+//! than 1e-5; an independent integration of the three unreduced
 //! ODEs reproduces them to 1e-11. In 1D the energy `E0` that LANL's ExactPack quotes for
 //! `R(1) = 0.5` (γ = 1.4) is 3.6e-4 below what this integration gives (see the tests).
 
@@ -351,7 +351,7 @@ mod tests {
 
     #[test]
     fn xi0_matches_published_values() {
-        // REFERENCES.md (Kamm & Timmes, Table 4, to ~1e-5): relative 1e-4 as asked; the
+        // Kamm & Timmes (LA-UR-07-2849), Table 4, to ~1e-5: relative 1e-4 as asked; the
         // values are printed with 6 digits (rounding ≤ 5e-6 relative).
         for (gamma, dim, xi0) in [
             (5.0 / 3.0, 3, 1.15167),
@@ -433,7 +433,7 @@ mod tests {
             // Just outside: the cold ambient gas at rest.
             assert_eq!(s.state(r * (1.0 + 1e-12), t), Primitive::new(0.5, 0.0, 0.0));
         }
-        // γ = 5/3 gives 4 ρ0, γ = 1.4 gives 6 ρ0 (REFERENCES.md).
+        // γ = 5/3 gives 4 ρ0, γ = 1.4 gives 6 ρ0 (strong-shock limit (γ+1)/(γ−1)).
         let s = Sedov::new(5.0 / 3.0, 3, 1.0, 1.0).unwrap();
         assert!((s.reduced(1.0).0 - 4.0).abs() < 1e-12);
         let s = Sedov::new(1.4, 2, 1.0, 1.0).unwrap();

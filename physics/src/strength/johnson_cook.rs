@@ -17,7 +17,7 @@
 //!
 //! State: `s`, `eps_p`, `temperature`. Output: `s`, `eps_p`, `temperature`.
 //!
-//! Presets (A, B, n, C, m, T_melt from `REFERENCES.md`):
+//! Presets (A, B, n, C, m, T_melt):
 //! * `cu_ofhc`: A = 90 MPa, B = 292 MPa, n = 0.31, C = 0.025, m = 1.09, T_melt = 1356 K
 //!   (Johnson & Cook 1983, Table 1); c_v = 383 J/(kg K) (Johnson & Cook 1983, Table 1);
 //!   G = 47.7 GPa (Steinberg, UCRL-MA-106439 (1996)).

@@ -27,8 +27,8 @@
 //! State: `s`, `eps_p`, `damage`. Output: `s`, `eps_p`, `damage`. The pair loop / update must
 //! clamp the pressure to [`Strength::min_pressure`] `= −T(1 − D)`.
 //!
-//! Preset `b4c` (boron carbide; from `REFERENCES.md`, seen there in a secondary source and
-//! marked **verify**; Holmquist & Johnson's B4C fit): ρ0 = 2510 kg/m³, A = 0.927, N = 0.67,
+//! Preset `b4c` (boron carbide; Johnson & Holmquist, J. Appl. Phys. 85 (1999) 8060, as
+//! quoted by a secondary source, not checked against the paper's table: **verify**): ρ0 = 2510 kg/m³, A = 0.927, N = 0.67,
 //! B = 0.7, M = 0.85, C = 0.005, D1 = 0.001, D2 = 0.5, T = 0.26 GPa, HEL = 19 GPa,
 //! P_HEL = 8.71 GPa, G = 197 GPa, K1 = 233 GPa, K2 = −593 GPa, K3 = 2800 GPa (G, K2, K3, β:
 //! verify). These are mutually consistent: the uniaxial-strain elastic state with
@@ -75,7 +75,7 @@ impl JohnsonHolmquist2 {
     /// Model name used in error messages and scene files.
     pub const NAME: &'static str = "johnson_holmquist2";
 
-    /// Boron carbide (see the module docs; marked verify in `REFERENCES.md`).
+    /// Boron carbide (see the module docs: to verify against the paper's table).
     pub const B4C: JohnsonHolmquist2 = JohnsonHolmquist2 {
         a: 0.927,
         n: 0.67,
