@@ -2,10 +2,10 @@
 """Shocked states against exact solutions, per particle (issue 26): Sod, Toro 3, the wall
 shock (planar Noh), tin on a wall and LeBlanc at three or four resolutions, for each density
 update (method.density = kernel_sum | continuity); Shu-Osher and Woodward-Colella against a
-run of the default method at half the finest spacing (their plateau column is the peak
-density of the feature against the reference's: Shu-Osher's short-wave train 0.5 < x < 2.3
-(its peak) and Woodward-Colella's shell 0.768 < x < 0.795 (its mean); their L1*n column
-the L1 in that feature).
+run of the default method at half the finest spacing. For those two the plateau column is
+a feature's density against the reference's: the peak of Shu-Osher's short-wave train
+(0.9 < x < 2.3, clear of the contact at x ~ 0.74) and the mean of Woodward-Colella's shell
+(0.768 < x < 0.795); the L1*n column is the L1 in that feature.
 
     python3 bench/shocks.py [--bin target/release/csph] [--only sod,toro3] [--modes kernel_sum]
                             [--set method.limiter=van_leer ...]
@@ -70,7 +70,7 @@ CASES = {
 # peak density, or its mean density where a one-particle spike at a contact would decide
 # the peak: Woodward-Colella's shell between the contact at x ~ 0.765 and the shock)
 REFERENCE = {
-    "shu_osher": (0.0025, (-4.5, 4.5), (0.5, 2.3), max),
+    "shu_osher": (0.0025, (-4.5, 4.5), (0.9, 2.3), max),
     "woodward_colella": (0.0003125, (0.0, 1.0), (0.768, 0.795), lambda v: sum(v) / len(v)),
 }
 
