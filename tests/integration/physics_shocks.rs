@@ -8,7 +8,12 @@ use csph::scene::load_scene;
 use std::path::Path;
 
 /// Signed mean relative error of the density over the particles in `(a, b)`.
-fn plateau_error(o: &csph::run::RunOutcome, (a, b): (f64, f64), exact: f64) -> f64 {
+fn plateau_error(o: &csph::run::RunOutcome, window: (f64, f64), exact: f64) -> f64 {
+    plateau_error_of(o, |x| x, window, exact)
+}
+
+/// [`plateau_error`] over the particles whose `coord(x)` lies in `(a, b)`.
+fn plateau_error_of(o: &csph::run::RunOutcome, coord: fn(f64) -> f64, (a, b): (f64, f64), exact: f64) -> f64 {
     let rho = &o
         .snapshot
         .scalars
@@ -21,7 +26,7 @@ fn plateau_error(o: &csph::run::RunOutcome, (a, b): (f64, f64), exact: f64) -> f
         .x
         .iter()
         .zip(rho.iter())
-        .filter(|(x, _)| x[0] > a && x[0] < b)
+        .filter(|(x, _)| coord(x[0]) > a && coord(x[0]) < b)
         .map(|(_, r)| *r)
         .collect();
     assert!(sel.len() > 5, "only {} particles in ({a}, {b})", sel.len());
@@ -205,22 +210,6 @@ fn planar_noh_keeps_its_plateau_and_a_mild_centre() {
 }
 
 /// [`plateau_error`] over |x| in `(a, b)`.
-fn plateau_error_abs(o: &csph::run::RunOutcome, (a, b): (f64, f64), exact: f64) -> f64 {
-    let rho = &o
-        .snapshot
-        .scalars
-        .iter()
-        .find(|(n, _)| n == "rho")
-        .expect("rho column")
-        .1;
-    let sel: Vec<f64> = o
-        .snapshot
-        .x
-        .iter()
-        .zip(rho.iter())
-        .filter(|(x, _)| x[0].abs() > a && x[0].abs() < b)
-        .map(|(_, r)| *r)
-        .collect();
-    assert!(sel.len() > 5, "only {} particles", sel.len());
-    sel.iter().sum::<f64>() / sel.len() as f64 / exact - 1.0
+fn plateau_error_abs(o: &csph::run::RunOutcome, window: (f64, f64), exact: f64) -> f64 {
+    plateau_error_of(o, f64::abs, window, exact)
 }

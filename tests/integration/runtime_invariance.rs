@@ -9,6 +9,14 @@ use csph::scene::load_scene;
 use csph_runtime::{DecompositionConfig, Mode};
 use std::path::Path;
 
+/// Run options that write no output.
+fn quiet() -> RunOptions {
+    RunOptions {
+        no_output: true,
+        ..Default::default()
+    }
+}
+
 fn scene(name: &str, set: &[&str]) -> csph::scene::LoadedScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("inputs").join(name);
     load_scene(&path, &set.iter().map(|s| s.to_string()).collect::<Vec<_>>()).expect("scene loads")
@@ -53,14 +61,7 @@ fn check(name: &str, set: &[&str], cells: &[usize]) {
 /// [`check`] with another measure of the difference.
 fn check_with(name: &str, set: &[&str], cells: &[usize], diff: fn(&Snapshot, &Snapshot) -> f64) {
     let loaded = scene(name, set);
-    let single = run_loaded(
-        &loaded,
-        &RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
-    )
-    .expect("single-cell run");
+    let single = run_loaded(&loaded, &quiet()).expect("single-cell run");
     assert!(
         single.summary.steps >= 15,
         "{name}: only {} steps",
@@ -70,10 +71,7 @@ fn check_with(name: &str, set: &[&str], cells: &[usize], diff: fn(&Snapshot, &Sn
     for &c in cells {
         for threads in [1, 2] {
             let opts = ParallelOptions {
-                run: RunOptions {
-                    no_output: true,
-                    ..Default::default()
-                },
+                run: quiet(),
                 decomposition: DecompositionConfig {
                     cells: c,
                     threads,
@@ -127,15 +125,9 @@ fn check_with(name: &str, set: &[&str], cells: &[usize], diff: fn(&Snapshot, &Sn
 
 /// The single-cell driver's final state of a bundled scene with overrides.
 fn single_cell(name: &str, set: &[&str]) -> Snapshot {
-    run_loaded(
-        &scene(name, set),
-        &RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
-    )
-    .expect("single-cell run")
-    .snapshot
+    run_loaded(&scene(name, set), &quiet())
+        .expect("single-cell run")
+        .snapshot
 }
 
 #[test]
@@ -181,10 +173,7 @@ fn the_moving_skin_frame_halves_a_flyers_rebuilds() {
     check("al_spall.toml", &lab, &[1, 4]);
     let rebuilds = |set: &[&str], cells: usize| {
         let loaded = scene("al_spall.toml", set);
-        let run = RunOptions {
-            no_output: true,
-            ..Default::default()
-        };
+        let run = quiet();
         let summary = if cells == 0 {
             run_loaded(&loaded, &run).expect("single-cell run").summary
         } else {
@@ -351,10 +340,7 @@ fn max_diff_energy_scaled(a: &Snapshot, b: &Snapshot) -> f64 {
 fn energy_is_conserved_to_round_off_on_moving_cells() {
     let loaded = scene("sedov2d.toml", &["lattice.spacing=0.02"]);
     let opts = ParallelOptions {
-        run: RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
+        run: quiet(),
         decomposition: DecompositionConfig {
             cells: 16,
             threads: 2,
@@ -387,19 +373,9 @@ fn energy_is_conserved_to_round_off_on_moving_cells() {
 fn the_energy_floor_is_counted_by_both_drivers() {
     let floored = |s: &csph::output::summary::Summary| s.extra.get("energy_floored").and_then(|v| v.as_u64());
     let loaded = scene("wall_shock.toml", &[]);
-    let single = run_loaded(
-        &loaded,
-        &RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
-    )
-    .expect("single-cell run");
+    let single = run_loaded(&loaded, &quiet()).expect("single-cell run");
     let opts = ParallelOptions {
-        run: RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
+        run: quiet(),
         decomposition: DecompositionConfig {
             cells: 4,
             ..Default::default()
@@ -411,13 +387,6 @@ fn the_energy_floor_is_counted_by_both_drivers() {
     let n = floored(&single.summary).expect("energy_floored in the summary");
     assert!(n >= 1, "the wall shock meets the floor");
     assert_eq!(floored(&par.outcome.summary), Some(n), "4 cells count the same");
-    let sod = run_loaded(
-        &scene("sod.toml", &[]),
-        &RunOptions {
-            no_output: true,
-            ..Default::default()
-        },
-    )
-    .expect("sod");
+    let sod = run_loaded(&scene("sod.toml", &[]), &quiet()).expect("sod");
     assert_eq!(floored(&sod.summary), Some(0));
 }
