@@ -285,6 +285,10 @@ impl Default for DecompositionConfig {
     }
 }
 
+/// The most worker threads a run may ask for (`threads`): each is an OS thread, and a
+/// mistyped count (100 000) would otherwise exhaust the process's threads.
+pub const MAX_THREADS: usize = 1024;
+
 /// A bad decomposition parameter.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ConfigError {
@@ -297,6 +301,9 @@ pub enum ConfigError {
     /// Zero threads.
     #[error("threads = 0: at least one worker thread is needed")]
     NoThreads,
+    /// More worker threads than [`MAX_THREADS`].
+    #[error("threads = {0}: more than the limit of {MAX_THREADS} worker threads (each is an OS thread)")]
+    TooManyThreads(usize),
     /// More cells than particles.
     #[error("cells = {cells} exceeds the number of particles ({particles}): at most one cell per particle")]
     TooManyCells {
@@ -353,6 +360,9 @@ impl DecompositionConfig {
         }
         if self.threads == 0 {
             return Err(ConfigError::NoThreads);
+        }
+        if self.threads > MAX_THREADS {
+            return Err(ConfigError::TooManyThreads(self.threads));
         }
         if self.cells > particles {
             return Err(ConfigError::TooManyCells {

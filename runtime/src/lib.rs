@@ -55,7 +55,8 @@ use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
 pub use config::{
-    BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, Mode, Placement, ReplaceWeight,
+    BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, MAX_THREADS, Mode, Placement,
+    ReplaceWeight,
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
@@ -67,8 +68,9 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
 /// particle and halo columns travel as byte strings, [`csph_physics::columns`]; 8: the
-/// coordinator state keeps the window's exchange times, for the `busy` load).
-pub const PROTOCOL_VERSION: u32 = 8;
+/// coordinator state keeps the window's exchange times, for the `busy` load; 9: a checkpoint
+/// stores the fingerprint of the scene it belongs to, [`Checkpoint::scene`]).
+pub const PROTOCOL_VERSION: u32 = 9;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]
@@ -289,7 +291,9 @@ where
 /// position ([`placement::place_cells`], weighted by particles). Returns the result on the
 /// rank that holds the coordinator (rank 0), `None` on the others. Under MPI every rank must
 /// be given the same `start` and `spec`; a fingerprint of them (and of `scene_fingerprint`)
-/// is compared across ranks first, and a mismatch is the same error on every rank.
+/// is compared across ranks first, and a mismatch is the same error on every rank. Every
+/// checkpoint the run writes stores `scene_fingerprint` ([`Checkpoint::scene`]), so that a
+/// resume can tell whether a checkpoint and a scene belong together.
 pub fn run_distributed<const D: usize, K, S, F>(
     spec: &RunSpec<D>,
     start: Start<D>,
@@ -421,8 +425,6 @@ pub fn run_distributed_boxed<const D: usize>(
         w.check_same(fp.0, "the scene (particles, generators, end time)")
             .map_err(RuntimeError::Mpi)?;
     }
-    #[cfg(not(feature = "mpi"))]
-    let _ = scene_fingerprint;
     let weights: Vec<f64> = cell_parts.iter().map(|p| p.len() as f64 + 1.0).collect();
     let mut rank_of = placement::place_cells(&state.generators, &weights, ranks);
     rank_of.extend([0, 0]); // coordinator and writer on rank 0
@@ -445,6 +447,7 @@ pub fn run_distributed_boxed<const D: usize>(
                 rank_of,
                 None,
                 None,
+                scene_fingerprint,
             )
         }
         Distribution::Emulated(e) => {
@@ -462,6 +465,7 @@ pub fn run_distributed_boxed<const D: usize>(
                 rank_of,
                 Some(clocks),
                 None,
+                scene_fingerprint,
             )
         }
         #[cfg(feature = "mpi")]
@@ -494,6 +498,7 @@ pub fn run_distributed_boxed<const D: usize>(
                 rank_of,
                 None,
                 Some(Host { rx: ends.host, parked }),
+                scene_fingerprint,
             );
             // every rank waits for the others before it reports (the writer on rank 0 has
             // every frame by now); on an error this is where the other ranks are waited for
@@ -530,6 +535,7 @@ fn launch<const D: usize, T>(
     rank_of: Vec<usize>,
     clocks: Option<Arc<Clocks>>,
     host: Option<Host<D>>,
+    scene_fingerprint: u64,
 ) -> Result<Option<RunResult<D>>, RuntimeError>
 where
     T: Transport<D, Rx = LocalReceiver<D>>,
@@ -595,7 +601,9 @@ where
             Some(
                 std::thread::Builder::new()
                     .name("csph-writer".into())
-                    .spawn(move || output::writer_loop::<D, _>(n, writer_rx, sink, ckpt, cfg_w, domain))
+                    .spawn(move || {
+                        output::writer_loop::<D, _>(n, writer_rx, sink, ckpt, cfg_w, domain, scene_fingerprint)
+                    })
                     .map_err(|e| RuntimeError::Internal(format!("cannot start the writer: {e}")))?,
             )
         }

@@ -54,6 +54,9 @@ impl<const D: usize> OutputSink<D> for NoOutput {
 pub struct Checkpoint<const D: usize> {
     /// Format version ([`crate::PROTOCOL_VERSION`]).
     pub version: u32,
+    /// Fingerprint of the scene of the run that wrote it (the `scene_fingerprint` of
+    /// [`crate::run_distributed`]): a resume compares it with the scene it is given.
+    pub scene: u64,
     /// Decomposition parameters of the run.
     pub config: DecompositionConfig,
     /// Coordinator state (time, step, generators, next command, ...).
@@ -65,28 +68,67 @@ pub struct Checkpoint<const D: usize> {
 }
 
 impl<const D: usize> Checkpoint<D> {
-    /// Reads a checkpoint file.
+    /// Reads a checkpoint file; an error says in words what is wrong with it.
     pub fn read(path: &Path) -> Result<Self, String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let (ck, _): (Self, usize) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-            .map_err(|e| format!("{}: not a csph checkpoint of dimension {D}: {e}", path.display()))?;
-        if ck.version != crate::PROTOCOL_VERSION {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
+        let (version, _) = header_of(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        if version != crate::PROTOCOL_VERSION {
             return Err(format!(
-                "{}: checkpoint version {} (this build reads {})",
+                "{}: checkpoint version {version} (this build reads {})",
                 path.display(),
-                ck.version,
                 crate::PROTOCOL_VERSION
             ));
         }
+        let (ck, _): (Self, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).map_err(|e| {
+                format!(
+                    "{}: not a readable csph checkpoint of dimension {D}: {}",
+                    path.display(),
+                    decode_error_words(&e, bytes.len())
+                )
+            })?;
         Ok(ck)
     }
 
     /// Writes it atomically (temporary file, fsync, rename): a crash while writing leaves the
-    /// previous checkpoint intact.
+    /// previous checkpoint intact, and a failed write removes its temporary file.
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())
             .map_err(|e| format!("checkpoint encoding: {e}"))?;
         write_atomic(path, &bytes)
+    }
+
+    /// The format version and the scene fingerprint at the start of a checkpoint file,
+    /// without decoding the rest (whatever its dimension).
+    pub fn header(path: &Path) -> Result<(u32, u64), String> {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
+        header_of(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+    }
+}
+
+/// The `(version, scene)` fields that open an encoded [`Checkpoint`].
+fn header_of(bytes: &[u8]) -> Result<(u32, u64), String> {
+    bincode::serde::decode_from_slice::<(u32, u64), _>(bytes, bincode::config::standard())
+        .map(|(h, _)| h)
+        .map_err(|e| format!("not a csph checkpoint: {}", decode_error_words(&e, bytes.len())))
+}
+
+/// A checkpoint decoding error in words (not the decoder's Debug form).
+fn decode_error_words(e: &bincode::error::DecodeError, len: usize) -> String {
+    use bincode::error::DecodeError as E;
+    match e {
+        E::UnexpectedEnd { additional } => format!(
+            "the file is truncated ({len} bytes, at least {additional} more expected): it was cut short \
+             (a full disk or an interrupted copy?)"
+        ),
+        E::Utf8 { .. } | E::InvalidCharEncoding(_) => "the file is corrupt (a text field is not valid UTF-8)".into(),
+        E::InvalidBooleanValue(_) | E::UnexpectedVariant { .. } | E::InvalidIntegerType { .. } => {
+            "the file is corrupt (a field holds a value its type cannot have)".into()
+        }
+        E::LimitExceeded | E::OutsideUsizeRange(_) => {
+            "the file is corrupt (a length field is larger than the file could hold)".into()
+        }
+        _ => format!("the file is corrupt ({e})"),
     }
 }
 
@@ -95,13 +137,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    let err = |e: std::io::Error| format!("{}: {e}", path.display());
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(err)?;
-        f.write_all(bytes).map_err(err)?;
-        f.sync_all().map_err(err)?;
+    let result = (|| -> Result<(), String> {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| format!("creating '{}': {e}", tmp.display()))?;
+        f.write_all(bytes)
+            .and_then(|()| f.sync_all())
+            .map_err(|e| format!("writing '{}': {e}", tmp.display()))?;
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(|e| format!("renaming into '{}': {e}", path.display()))
+    })();
+    if result.is_err() {
+        // best effort: creating it may be what failed
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path).map_err(err)
+    result
 }
 
 /// The timeline as Chrome trace-event JSON (opens in Perfetto): pid = rank (0), tid = cell.
@@ -224,6 +272,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
     checkpoint_path: Option<PathBuf>,
     config: DecompositionConfig,
     domain: Domain<D>,
+    scene: u64,
 ) -> WriterOutcome<D> {
     let mut frames: HashMap<(FramePurpose, u64), Vec<Option<Frame<D>>>> = HashMap::new();
     let mut metas: HashMap<u64, CoordinatorState<D>> = HashMap::new();
@@ -302,6 +351,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             let fr: Vec<Frame<D>> = fr.into_iter().flatten().collect();
             let ck = Checkpoint {
                 version: crate::PROTOCOL_VERSION,
+                scene,
                 config: config.clone(),
                 state,
                 rebuilds: fr.iter().map(|f| f.rebuilds).collect(),
@@ -322,4 +372,64 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
     }
     out.traces = traces.into_iter().map(|t| t.unwrap_or_default()).collect();
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use csph_physics::Vector;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("csph_runtime_output_{}_{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("scratch folder");
+        d
+    }
+
+    fn checkpoint(scene: u64) -> Checkpoint<2> {
+        Checkpoint {
+            version: crate::PROTOCOL_VERSION,
+            scene,
+            config: DecompositionConfig::default(),
+            state: CoordinatorState::new(vec![Vector::<2>::zeros()]),
+            cells: vec![ParticleBatch::default()],
+            rebuilds: vec![0],
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_keeps_its_scene_and_a_truncated_one_is_named_so() {
+        let dir = scratch("ck");
+        let path = dir.join("checkpoint.bin");
+        checkpoint(0x1234_5678_9abc_def0).write(&path).expect("write");
+        assert_eq!(
+            Checkpoint::<2>::header(&path).expect("header"),
+            (crate::PROTOCOL_VERSION, 0x1234_5678_9abc_def0)
+        );
+        assert_eq!(Checkpoint::<2>::read(&path).expect("read").scene, 0x1234_5678_9abc_def0);
+        let bytes = std::fs::read(&path).expect("bytes");
+        std::fs::write(&path, &bytes[..bytes.len() - 3]).expect("truncate");
+        let e = Checkpoint::<2>::read(&path).expect_err("a truncated checkpoint");
+        assert!(e.contains("truncated") && e.contains("checkpoint.bin"), "{e}");
+        assert!(!e.contains("UnexpectedEnd"), "the decoder's Debug form: {e}");
+        std::fs::write(&path, b"").expect("empty");
+        let e = Checkpoint::<2>::read(&path).expect_err("an empty file");
+        assert!(e.contains("truncated"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_failed_checkpoint_write_removes_its_temporary() {
+        let dir = scratch("ck_fail");
+        // the rename fails (as for root too): checkpoint.bin is a non-empty folder
+        let path = dir.join("checkpoint.bin");
+        std::fs::create_dir_all(path.join("inside")).expect("blocking folder");
+        let e = checkpoint(1).write(&path).expect_err("the rename must fail");
+        assert!(e.contains("checkpoint.bin"), "{e}");
+        assert!(
+            !dir.join("checkpoint.bin.tmp").exists(),
+            "the temporary was left behind"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
