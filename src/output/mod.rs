@@ -124,6 +124,19 @@ pub fn write_damage_map(dir: &Path, snap: &Snapshot) -> Result<bool, OutputError
     Ok(true)
 }
 
+/// Reports a failed optional output (a plot) as a warning instead of failing the run: the
+/// run's data files and `summary.json` are what a run promises, its pictures are extras.
+/// Returns whether it succeeded.
+pub fn optional_output<T, E: std::fmt::Display>(what: &str, result: Result<T, E>) -> bool {
+    match result {
+        Ok(_) => true,
+        Err(e) => {
+            tracing::warn!("{what} was not written: {e}");
+            false
+        }
+    }
+}
+
 /// A copy of the particle state at one instant, decoupled from the physics store.
 #[derive(Clone, Debug, Default)]
 pub struct Snapshot {
@@ -237,15 +250,17 @@ impl Snapshot {
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     /// An operating-system I/O call failed.
-    #[error("{action} '{path}': {source}")]
+    ///
+    /// The cause is part of the message and not also chained as a `source` (an error chain
+    /// printed with `{:#}` would otherwise say it twice).
+    #[error("{action} '{path}': {cause}")]
     Io {
         /// What was being done ("writing", "renaming into", ...).
         action: &'static str,
         /// The file or folder concerned.
         path: PathBuf,
         /// The underlying error.
-        #[source]
-        source: io::Error,
+        cause: io::Error,
     },
     /// The output folder path exists but is not a folder.
     #[error("output folder '{path}' exists but is not a folder")]
@@ -254,13 +269,12 @@ pub enum OutputError {
         path: PathBuf,
     },
     /// The output folder exists but a file cannot be created in it.
-    #[error("output folder '{path}' is not writable: {source}")]
+    #[error("output folder '{path}' is not writable: {cause}")]
     NotWritable {
         /// The folder.
         path: PathBuf,
-        /// The error from the probe write.
-        #[source]
-        source: io::Error,
+        /// The error from the probe write (in the message, not chained).
+        cause: io::Error,
     },
     /// The path has no file name (it ends in `..` or is a root), so no `NAME.tmp` can be made.
     #[error("'{path}' does not name a file")]
@@ -295,13 +309,12 @@ pub enum OutputError {
         reason: String,
     },
     /// JSON (de)serialisation failed.
-    #[error("JSON error in '{path}': {source}")]
+    #[error("JSON error in '{path}': {cause}")]
     Json {
         /// The file being written or read.
         path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: serde_json::Error,
+        /// The underlying error (in the message, not chained).
+        cause: serde_json::Error,
     },
     /// The data handed to a plot cannot be drawn as asked.
     #[error("cannot plot '{path}': {reason}")]
@@ -327,7 +340,7 @@ impl OutputError {
         OutputError::Io {
             action,
             path: path.to_path_buf(),
-            source,
+            cause: source,
         }
     }
 }
@@ -423,7 +436,7 @@ impl OutputDir {
             if e.kind() == io::ErrorKind::PermissionDenied {
                 OutputError::NotWritable {
                     path: root.clone(),
-                    source: e,
+                    cause: e,
                 }
             } else {
                 OutputError::io("creating folder", &root, e)
@@ -434,7 +447,7 @@ impl OutputDir {
             Ok(_) => {
                 fs::remove_file(&probe).map_err(|e| OutputError::io("removing write probe", &probe, e))?;
             }
-            Err(source) => return Err(OutputError::NotWritable { path: root, source }),
+            Err(cause) => return Err(OutputError::NotWritable { path: root, cause }),
         }
         Ok(OutputDir { root })
     }
@@ -450,6 +463,142 @@ impl OutputDir {
     pub fn root(&self) -> &Path {
         &self.root
     }
+}
+
+/// Whether `name` is one of the files a run writes into its output folder (or the
+/// temporary `NAME.tmp` of one): `used.toml`, `summary.json`, `final.csv`, `snapshots.pvd`,
+/// `snap_K.vtu`, `profile_K.csv`, `profile_final.csv`, `probe_NAME.csv`, `probes.png`,
+/// `damage.png`, `checkpoint.bin`, and the parallel runtime's `trace.json`, `load.csv`,
+/// `work.csv`, `steps.csv`, `ranks.csv`, `emulation.json`, `decomposition.png`.
+pub fn is_run_output(name: &str) -> bool {
+    const FIXED: [&str; 16] = [
+        "used.toml",
+        "summary.json",
+        "final.csv",
+        "profile_final.csv",
+        "snapshots.pvd",
+        "probes.png",
+        "damage.png",
+        "checkpoint.bin",
+        "trace.json",
+        "load.csv",
+        "work.csv",
+        "steps.csv",
+        "ranks.csv",
+        "emulation.json",
+        "decomposition.png",
+        ".csph_write_probe",
+    ];
+    let name = name.strip_suffix(".tmp").unwrap_or(name);
+    let numbered = |prefix: &str, suffix: &str| {
+        name.strip_prefix(prefix)
+            .and_then(|r| r.strip_suffix(suffix))
+            .is_some_and(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+    };
+    let probe = name
+        .strip_prefix("probe_")
+        .and_then(|r| r.strip_suffix(".csv"))
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-'));
+    FIXED.contains(&name) || numbered("snap_", ".vtu") || numbered("profile_", ".csv") || probe
+}
+
+/// Checks, before a run writes anything, that `path` may take its outputs, and with
+/// `overwrite` removes the files an earlier run left there ([`is_run_output`]; other files
+/// stay). Refused, whatever `overwrite` says: the filesystem root, the working folder or a
+/// folder above it, and a non-empty folder that does not look like a csph output folder (no
+/// `used.toml`, and files a run does not write). Refused without `overwrite`: a folder that
+/// holds another run's outputs (its snapshots would mix with the new run's, and `csph resume`
+/// would find the other run's checkpoint). A folder that does not exist yet, or is empty, is
+/// fine.
+pub fn prepare_run_folder(path: &Path, overwrite: bool) -> Result<(), OutputError> {
+    let refuse = |reason: String| OutputError::InvalidPath {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if !path.exists() {
+        return Ok(());
+    }
+    if !path.is_dir() {
+        return Err(OutputError::NotADirectory {
+            path: path.to_path_buf(),
+        });
+    }
+    let canonical = fs::canonicalize(path).map_err(|e| OutputError::io("resolving", path, e))?;
+    if canonical.parent().is_none() {
+        return Err(refuse(
+            "it is the filesystem root; give a folder of its own to --out".into(),
+        ));
+    }
+    if let Ok(cwd) = std::env::current_dir().and_then(fs::canonicalize)
+        && cwd.starts_with(&canonical)
+    {
+        return Err(refuse(format!(
+            "it is the working folder or a folder above it ('{}'); give a folder of its own to --out",
+            canonical.display()
+        )));
+    }
+    let mut ours = Vec::new();
+    let mut others = Vec::new();
+    for entry in fs::read_dir(path).map_err(|e| OutputError::io("listing", path, e))? {
+        let entry = entry.map_err(|e| OutputError::io("listing", path, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if is_file && is_run_output(&name) {
+            ours.push(entry.path());
+        } else {
+            others.push(name);
+        }
+    }
+    if ours.is_empty() && others.is_empty() {
+        return Ok(());
+    }
+    let has_used = ours.iter().any(|p| p.file_name().is_some_and(|n| n == "used.toml"));
+    if !has_used && !others.is_empty() {
+        others.sort();
+        let shown: Vec<String> = others
+            .iter()
+            .take(3)
+            .map(|n| format!("'{}'", n.escape_debug()))
+            .collect();
+        return Err(refuse(format!(
+            "the folder is not empty and does not look like a csph output folder (no used.toml; it \
+             holds {}{}); give a new or empty folder to --out",
+            shown.join(", "),
+            if others.len() > 3 {
+                format!(" and {} more", others.len() - 3)
+            } else {
+                String::new()
+            }
+        )));
+    }
+    if !overwrite {
+        let snaps = ours
+            .iter()
+            .filter(|p| p.extension().is_some_and(|e| e == "vtu"))
+            .count();
+        return Err(refuse(format!(
+            "it holds the outputs of another run ({} files{}{}); give a new folder to --out, or \
+             --overwrite to remove that run's files first",
+            ours.len(),
+            if snaps > 0 {
+                format!(", {snaps} snapshots")
+            } else {
+                String::new()
+            },
+            if ours
+                .iter()
+                .any(|p| p.file_name().is_some_and(|n| n == "checkpoint.bin"))
+            {
+                ", a checkpoint"
+            } else {
+                ""
+            }
+        )));
+    }
+    for p in &ours {
+        fs::remove_file(p).map_err(|e| OutputError::io("removing the earlier run's", p, e))?;
+    }
+    Ok(())
 }
 
 /// A fresh, empty scratch folder for this module's tests, unique per test name and process.
@@ -596,6 +745,69 @@ mod tests {
             Err(OutputError::NotADirectory { path }) => assert_eq!(path, file),
             other => panic!("expected NotADirectory, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn an_io_error_says_its_cause_once_in_a_chain() {
+        let e = OutputError::io("creating", Path::new("x.tmp"), io::Error::from_raw_os_error(21));
+        let chain = format!("{:#}", anyhow::Error::from(e));
+        assert_eq!(chain.matches("os error 21").count(), 1, "{chain}");
+        assert!(chain.contains("x.tmp"), "{chain}");
+    }
+
+    #[test]
+    fn run_folders_are_checked_before_a_run() {
+        for name in [
+            "used.toml",
+            "snap_00012.vtu",
+            "profile_00003.csv",
+            "probe_free-surface_1.csv",
+            "checkpoint.bin.tmp",
+            "decomposition.png",
+        ] {
+            assert!(is_run_output(name), "{name}");
+        }
+        for name in [
+            "notes.txt",
+            "snap_.vtu",
+            "snap_1a.vtu",
+            "probe_.csv",
+            "used.toml.bak",
+            "main.rs",
+        ] {
+            assert!(!is_run_output(name), "{name}");
+        }
+        let dir = test_dir("run_folder");
+        // absent or empty: fine
+        prepare_run_folder(&dir.join("new"), false).expect("a new folder");
+        prepare_run_folder(&dir, false).expect("an empty folder");
+        // another run's outputs: refused, or with overwrite removed (the user's files stay)
+        for f in ["used.toml", "snap_00000.vtu", "checkpoint.bin", "notes.txt"] {
+            fs::write(dir.join(f), b"x").expect("file");
+        }
+        fs::create_dir(dir.join("sub")).expect("sub folder");
+        let e = prepare_run_folder(&dir, false).expect_err("another run's folder");
+        assert!(
+            e.to_string().contains("another run") && e.to_string().contains("--overwrite"),
+            "{e}"
+        );
+        assert!(dir.join("snap_00000.vtu").exists(), "a refusal removed files");
+        prepare_run_folder(&dir, true).expect("overwrite");
+        for f in ["used.toml", "snap_00000.vtu", "checkpoint.bin"] {
+            assert!(!dir.join(f).exists(), "{f} survived --overwrite");
+        }
+        assert!(dir.join("notes.txt").exists() && dir.join("sub").is_dir());
+        // a folder that is not a run's: refused, overwrite or not
+        for overwrite in [false, true] {
+            let e = prepare_run_folder(&dir, overwrite).expect_err("a foreign folder");
+            assert!(e.to_string().contains("does not look like a csph output folder"), "{e}");
+        }
+        assert!(dir.join("notes.txt").exists());
+        let e = prepare_run_folder(Path::new("/"), true).expect_err("the root");
+        assert!(e.to_string().contains("filesystem root"), "{e}");
+        let e = prepare_run_folder(Path::new("."), true).expect_err("the working folder");
+        assert!(e.to_string().contains("working folder"), "{e}");
+        let _ = fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -57,9 +57,9 @@ impl Summary {
     /// Writes the summary as pretty-printed JSON, atomically.
     pub fn write_json(&self, path: impl AsRef<Path>) -> Result<(), OutputError> {
         let path = path.as_ref();
-        let mut bytes = serde_json::to_vec_pretty(self).map_err(|source| OutputError::Json {
+        let mut bytes = serde_json::to_vec_pretty(self).map_err(|cause| OutputError::Json {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         bytes.push(b'\n');
         write_atomic(path, &bytes)
@@ -70,9 +70,9 @@ impl Summary {
     pub fn read_json(path: impl AsRef<Path>) -> Result<Self, OutputError> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|e| OutputError::io("reading", path, e))?;
-        serde_json::from_slice(&bytes).map_err(|source| OutputError::Json {
+        serde_json::from_slice(&bytes).map_err(|cause| OutputError::Json {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 }

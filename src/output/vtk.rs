@@ -361,6 +361,12 @@ impl PvdSeries {
         self.write()
     }
 
+    /// Keeps only the entries `(time, file)` for which `keep` holds (in memory: the file is
+    /// rewritten at the next [`PvdSeries::add`] or [`PvdSeries::write`]).
+    pub fn retain(&mut self, mut keep: impl FnMut(f64, &str) -> bool) {
+        self.entries.retain(|(t, f)| keep(*t, f));
+    }
+
     /// The entries so far: time and file name relative to the `.pvd` folder.
     pub fn entries(&self) -> &[(f64, String)] {
         &self.entries
