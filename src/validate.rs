@@ -207,6 +207,88 @@ fn radius_and_radial(snap: &Snapshot, i: usize, center: &[f64]) -> (f64, f64, [f
     (r, vr, d)
 }
 
+/// Builds the exact solution a scene declares and evaluates it at `t_end` at a few points,
+/// so that parameters it cannot be computed from (a Riemann problem whose star state does
+/// not converge, a Hugoniot that does not compress) are a scene error at load time, not a
+/// failure after the run. The error says what failed.
+pub fn check_solution(ex: &Exact, dim: usize, t_end: f64) -> Result<()> {
+    let finite = |q: &Primitive, what: &str| {
+        if q.rho.is_finite() && q.u.is_finite() && q.p.is_finite() {
+            Ok(())
+        } else {
+            Err(anyhow::anyhow!(
+                "{what} is not finite (rho = {}, u = {}, p = {})",
+                q.rho,
+                q.u,
+                q.p
+            ))
+        }
+    };
+    match ex {
+        Exact::Riemann {
+            gamma,
+            left,
+            right,
+            x0,
+            window,
+            ..
+        } => {
+            let solver = ExactRiemann::new(*gamma)?;
+            let l = Primitive {
+                rho: left.rho,
+                u: left.u,
+                p: left.p,
+            };
+            let r = Primitive {
+                rho: right.rho,
+                u: right.u,
+                p: right.p,
+            };
+            let mut xs = vec![*x0];
+            if let Some([a, b]) = window {
+                xs.extend([*a, *b]);
+            }
+            for q in solver.profile(l, r, *x0, t_end, &xs)? {
+                finite(&q, "the solution at t_end")?;
+            }
+        }
+        Exact::Sedov {
+            gamma, energy, rho0, ..
+        } => {
+            Sedov::new(*gamma, dim, *energy, *rho0)?;
+        }
+        Exact::Noh { gamma, rho0, speed, .. } => {
+            Noh::new(*gamma, dim, *rho0, speed.abs())?;
+        }
+        Exact::Gresho { .. } => {}
+        Exact::Hugoniot { rho0, c0, s, up, .. } => {
+            let us = c0 + s * up;
+            let rho_h = rho0 * us / (us - up);
+            let ph = rho0 * us * up;
+            if !(us > *up && rho_h.is_finite() && ph.is_finite()) {
+                bail!(
+                    "the shocked state (Us = c0 + s up = {us:e}, rho = {rho_h:e}, p = {ph:e}) is not a \
+                     finite compression: it needs c0 + s up > up"
+                );
+            }
+        }
+        Exact::PlateImpact {
+            rho0,
+            c0,
+            s,
+            gamma0,
+            shear_modulus,
+            yield_stress,
+            impact_speed,
+            ..
+        } => {
+            use csph_physics::exact::elastic_plastic::PlateImpact;
+            PlateImpact::new(*rho0, *c0, *s, *gamma0, *shear_modulus, *yield_stress, *impact_speed)?.solve()?;
+        }
+    }
+    Ok(())
+}
+
 /// Compares a snapshot with the exact solution `ex` at the snapshot's time.
 pub fn compare(ex: &Exact, snap: &Snapshot) -> Result<ValidationReport> {
     let rho = column(snap, "rho")?;

@@ -382,6 +382,20 @@ impl SourceMap {
     }
 }
 
+/// `text` with its control characters (other than newlines) escaped (`\u{1b}`), so that a
+/// user's string echoed in a message cannot drive the terminal.
+pub fn escape_controls(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() && c != '\n' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// The path one level up: `regions[1].rho` → `regions[1]` → `regions` → root (`None`).
 pub(crate) fn parent_path(path: &str) -> Option<&str> {
     if path.is_empty() {
@@ -400,6 +414,12 @@ fn is_within(key: &str, ancestor: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn control_characters_are_escaped() {
+        assert_eq!(escape_controls("a\u{1b}[31mb\u{7}\tc\nd"), "a\\u{1b}[31mb\\u{7}\\tc\nd");
+        assert_eq!(escape_controls("plain 'ü' text"), "plain 'ü' text");
+    }
 
     #[test]
     fn parent_paths_walk_up_to_the_root() {

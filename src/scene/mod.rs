@@ -62,18 +62,57 @@ pub struct LoadedScene {
 /// overrides (`"dotted.key=value"`).
 pub fn load_scene(path: &Path, overrides: &[String]) -> Result<LoadedScene, SceneError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        SceneError::Io(ErrorSite {
-            file: file.clone(),
-            line: 0,
-            column: 0,
-            key: String::new(),
-            message: format!("cannot read the scene file: {e}"),
-        })
-    })?;
+    let text = read_scene_text(path)?;
     let mut loaded = parse_scene(&text, &file, overrides)?;
     loaded.path = path.to_path_buf();
     Ok(loaded)
+}
+
+/// The largest scene file read (a scene is a page of TOML; this stops `/dev/zero` or a
+/// mistaken data file from being read without end).
+pub const MAX_SCENE_BYTES: u64 = 16 << 20;
+
+/// Reads a scene file: at most [`MAX_SCENE_BYTES`], and UTF-8 (an invalid byte is reported
+/// with its offset, line and column).
+fn read_scene_text(path: &Path) -> Result<String, SceneError> {
+    use std::io::Read;
+    let file = path.display().to_string();
+    let site = |line: usize, column: usize, message: String| ErrorSite {
+        file: file.clone(),
+        line,
+        column,
+        key: String::new(),
+        message,
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_SCENE_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| SceneError::Io(site(0, 0, format!("cannot read the scene file: {e}"))))?;
+    if bytes.len() as u64 > MAX_SCENE_BYTES {
+        return Err(SceneError::Io(site(
+            0,
+            0,
+            format!(
+                "the scene file is larger than the limit of {} MiB: not a scene",
+                MAX_SCENE_BYTES >> 20
+            ),
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let offset = e.utf8_error().valid_up_to();
+        let good = &e.as_bytes()[..offset];
+        let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+        let line_start = good.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let column = String::from_utf8_lossy(&good[line_start..]).chars().count() + 1;
+        SceneError::Syntax(site(
+            line,
+            column,
+            format!(
+                "the scene file is not valid UTF-8: invalid byte 0x{:02x} at byte offset {offset}",
+                e.as_bytes()[offset]
+            ),
+        ))
+    })
 }
 
 /// Parses, checks and resolves scene text; `origin` names the file in messages.
@@ -469,6 +508,165 @@ p = 0.1
         )
         .unwrap_err();
         assert_at(&e, ErrorKind::Invalid, 32, "regions[1].rho");
+    }
+
+    /// A scene of `dim` dimensions in [-1, 1]^dim at spacing 0.01 with one region of `shape`
+    /// (TOML inline table) and `extra` lines at the end.
+    fn dim_scene(dim: usize, lattice: &str, shape: &str, extra: &str) -> String {
+        let v = |x: f64| format!("[{}]", vec![x.to_string(); dim].join(", "));
+        format!(
+            "dimension = {dim}\nt_end = 0.1\ndomain = {{ min = {}, max = {} }}\n\
+             lattice = {{ spacing = 0.01, kind = \"{lattice}\" }}\n\
+             [[materials]]\nname = \"gas\"\neos = {{ kind = \"ideal_gas\", gamma = 1.4 }}\n\
+             [[regions]]\nmaterial = \"gas\"\nshape = {shape}\nrho = 1.0\np = 1.0\n{extra}",
+            v(-1.0),
+            v(1.0)
+        )
+    }
+
+    /// The 1-based line of the first line of `text` that holds `needle`.
+    fn line_in(text: &str, needle: &str) -> usize {
+        text.lines().position(|l| l.contains(needle)).expect("needle") + 1
+    }
+
+    /// Fuzzed scenes that were accepted and ran wrong (or failed late): each is a scene
+    /// error naming its key.
+    #[test]
+    fn accepted_but_wrong_values_are_errors_on_their_keys() {
+        let key_of = |text: &str| err_of(text).site().key.clone();
+        // an ideal gas cannot have a negative energy or pressure
+        let e = err_of(&SOD.replace("p = 0.1", "e = -0.5"));
+        assert_at(&e, ErrorKind::Invalid, 33, "regions[1].e");
+        assert!(e.to_string().contains("ideal gas"), "{e}");
+        assert_eq!(key_of(&SOD.replace("p = 0.1", "p = -0.1")), "regions[1].p");
+        // a shape narrower than the spacing is refused alike in every dimension
+        for dim in 1..=3 {
+            let c = format!("[{}]", vec!["0.0"; dim].join(", "));
+            let ball = format!("{{ kind = \"sphere\", center = {c}, radius = 0.004 }}");
+            assert_eq!(
+                key_of(&dim_scene(dim, "cubic", &ball, "")),
+                "regions[0].shape.radius",
+                "{dim}D"
+            );
+            let tiny = format!("{{ kind = \"sphere\", center = {c}, radius = 1e-103 }}");
+            assert_eq!(
+                key_of(&dim_scene(dim, "cubic", &tiny, "")),
+                "regions[0].shape.radius",
+                "{dim}D"
+            );
+            let v = |x: &str| format!("[{}]", vec![x; dim].join(", "));
+            let thin = format!("{{ kind = \"box\", min = {}, max = {} }}", v("0.0"), v("0.004"));
+            assert_eq!(
+                key_of(&dim_scene(dim, "cubic", &thin, "")),
+                "regions[0].shape.max",
+                "{dim}D"
+            );
+        }
+        // the 3D polar cylinder (which laid out one particle at any spacing) and the 2D polar disc
+        let cyl = "{ kind = \"cylinder\", base = [0.0, 0.0, 0.0], axis = 2, length = 0.5, radius = 0.003 }";
+        assert_eq!(key_of(&dim_scene(3, "polar", cyl, "")), "regions[0].shape.radius");
+        let disc = "{ kind = \"sphere\", center = [0.0, 0.0], radius = 0.003 }";
+        assert_eq!(key_of(&dim_scene(2, "polar", disc, "")), "regions[0].shape.radius");
+        // a spacing below what the coordinates resolve
+        let far = "dimension = 1\nt_end = 0.1\ndomain = { min = [1e9], max = [1.000000001e9] }\n\
+                   lattice = { spacing = 1e-9 }\n\
+                   [[materials]]\nname = \"gas\"\neos = { kind = \"ideal_gas\", gamma = 1.4 }\n\
+                   [[regions]]\nmaterial = \"gas\"\nshape = { kind = \"box\", min = [1e9], max = [1.000000001e9] }\n\
+                   rho = 1.0\np = 1.0\n";
+        assert_eq!(key_of(far), "lattice.spacing");
+        // probes: outside the domain, or on a material no region is filled with
+        let probe = |at: &str, extra: &str| format!("{SOD}\n[[probes]]\nname = \"a\"\nat = {at}\n{extra}");
+        parse_scene(&probe("[0.5]", ""), "t.toml", &[]).unwrap();
+        assert_eq!(key_of(&probe("[5.0]", "")), "probes[0].at");
+        let unused = SOD.replace(
+            "[[regions]]\nname = \"left\"",
+            "[[materials]]\nname = \"air\"\neos = { kind = \"ideal_gas\", gamma = 1.4 }\n\n[[regions]]\nname = \"left\"",
+        );
+        let e = err_of(&format!(
+            "{unused}\n[[probes]]\nname = \"a\"\nat = [0.5]\nmaterial = \"air\"\n"
+        ));
+        assert_eq!(e.site().key, "probes[0].material", "{e}");
+        assert!(e.to_string().contains("no region"), "{e}");
+        // an [exact] gamma that is not the gas's
+        let exact = "\n[exact]\nkind = \"riemann\"\ngamma = 1.6\nleft = { rho = 1.0, u = 0.0, p = 1.0 }\n\
+                     right = { rho = 0.125, u = 0.0, p = 0.1 }\n";
+        let text = format!("{SOD}{exact}");
+        assert_at(
+            &err_of(&text),
+            ErrorKind::Invalid,
+            line_in(&text, "gamma = 1.6"),
+            "exact.gamma",
+        );
+        parse_scene(&format!("{SOD}{}", exact.replace("1.6", "1.4")), "t.toml", &[]).unwrap();
+        // [exact] parameters the solution cannot be computed from name the table
+        let text = format!(
+            "{SOD}{}",
+            exact
+                .replace("1.6", "1.4")
+                .replace("u = 0.0, p = 1.0", "u = 1e308, p = 1.0")
+        );
+        assert_at(&err_of(&text), ErrorKind::Invalid, line_in(&text, "[exact]"), "exact");
+        // a JH-2 strength law on a gas
+        let e = err_of(&SOD.replace(
+            "gamma = 1.4 }",
+            "gamma = 1.4 }\nstrength = { kind = \"johnson_holmquist2\", preset = \"b4c\" }",
+        ));
+        assert_at(&e, ErrorKind::Invalid, 19, "materials[0].strength.kind");
+    }
+
+    /// Errors that did not say where: each now names its line and key.
+    #[test]
+    fn errors_name_their_line_and_key() {
+        // an unknown EOS preset, as an unknown strength preset does
+        let e = err_of(&SOD.replace(
+            "kind = \"ideal_gas\", gamma = 1.4",
+            "kind = \"stiffened_gas\", preset = \"lava\"",
+        ));
+        assert_at(&e, ErrorKind::Invalid, 18, "materials[0].eos.preset");
+        assert!(e.to_string().contains("lava") && e.to_string().contains("water"), "{e}");
+        // an integer TOML cannot write back to used.toml
+        let text = format!("{SOD}\n[decomposition]\ncells = 2\ntrace_steps = 9223372036854775808\n");
+        let line = line_in(&text, "trace_steps");
+        assert_at(&err_of(&text), ErrorKind::Invalid, line, "decomposition.trace_steps");
+        let text = format!("{SOD}\n[decomposition]\ncells = 2\nthreads = 100000\n");
+        let line = line_in(&text, "threads");
+        assert_at(&err_of(&text), ErrorKind::Invalid, line, "decomposition.threads");
+        // snapshots: a limit on their number, on the key (not a time step on particle 0)
+        let e = err_set(&["output.snapshot_every=1e-300"]);
+        assert_eq!(e.site().key, "output.snapshot_every", "{e}");
+        assert!(e.to_string().contains("10000"), "{e}");
+        parse_scene(SOD, "t.toml", &["output.snapshot_every=2e-5".into()]).unwrap();
+    }
+
+    #[test]
+    fn scene_files_are_read_with_a_size_limit_and_bad_bytes_are_located() {
+        let dir = std::env::temp_dir().join(format!("csph_scene_read_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, b"dimension = 1\n# caf\xe9\nt_end = 1\n").unwrap();
+        let e = load_scene(&path, &[]).unwrap_err();
+        assert_eq!(
+            (e.kind(), e.site().line, e.site().column),
+            (ErrorKind::Syntax, 2, 6),
+            "{e}"
+        );
+        assert!(e.to_string().contains("byte offset 19"), "{e}");
+        let big = dir.join("big.toml");
+        std::fs::write(&big, vec![b'#'; MAX_SCENE_BYTES as usize + 1]).unwrap();
+        let e = load_scene(&big, &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("big.toml") && e.to_string().contains("16 MiB"),
+            "{e}"
+        );
+        #[cfg(unix)]
+        {
+            let e = load_scene(Path::new("/dev/zero"), &[]).unwrap_err();
+            assert!(
+                e.to_string().contains("/dev/zero") && e.to_string().contains("limit"),
+                "{e}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -478,11 +478,41 @@ pub use csph_physics::{density::DensityUpdate, eos::EosSpec, kernel::KernelKind,
 /// Poisson ratio into a shear modulus; ρ0 is the pair-density rule's default reference), so
 /// that a bad parameter is reported with its file, line and key, naming the material.
 fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), SceneError> {
+    // TOML integers are 64-bit signed: larger ones could not be written to used.toml
+    for (name, v) in [
+        ("cells", d.cells.map(|v| v as u64)),
+        ("threads", d.threads.map(|v| v as u64)),
+        ("balance_every", d.balance_every),
+        ("balance_defer", d.balance_defer),
+        ("checkpoint_every", d.checkpoint_every),
+        ("trace_steps", d.trace_steps),
+        ("tree_fanout", d.tree_fanout.map(|v| v as u64)),
+    ] {
+        if let Some(v) = v
+            && v > i64::MAX as u64
+        {
+            return Err(c.fail(
+                &format!("decomposition.{name}"),
+                format!("{v} is larger than the largest TOML integer, {}", i64::MAX),
+            ));
+        }
+    }
     if d.cells == Some(0) {
         return Err(c.fail("decomposition.cells", "must be >= 1 (one cell is the whole domain)"));
     }
     if d.threads == Some(0) {
         return Err(c.fail("decomposition.threads", "must be >= 1"));
+    }
+    if let Some(t) = d.threads
+        && t > csph_runtime::MAX_THREADS
+    {
+        return Err(c.fail(
+            "decomposition.threads",
+            format!(
+                "{t} worker threads: more than the limit of {} (each is an OS thread)",
+                csph_runtime::MAX_THREADS
+            ),
+        ));
     }
     if let Some(s) = d.sigma
         && !(0.0..=1.0).contains(&s)
@@ -561,6 +591,51 @@ fn check_decomposition(d: &DecompositionSpec, c: &Checks<'_>) -> Result<(), Scen
     Ok(())
 }
 
+/// Region spacings below this times the domain's coordinates are refused: sites one spacing
+/// apart would round to the same position.
+const MIN_RELATIVE_SPACING: f64 = 1e-9;
+
+/// A shape must be at least one particle spacing across on every axis (in every dimension
+/// alike: a box, a ball and a cylinder narrower than the spacing would get one particle, or
+/// none, depending on the lattice).
+fn check_shape_resolution(
+    shape: &Shape,
+    shape_key: &str,
+    spacing: f64,
+    dim: usize,
+    c: &Checks<'_>,
+) -> Result<(), SceneError> {
+    // the extents, each with the key that sets it
+    let mut extents: Vec<(f64, String)> = Vec::new();
+    match shape {
+        Shape::Box { min, max } => {
+            for a in 0..dim {
+                extents.push((max[a] - min[a], format!("{shape_key}.max")));
+            }
+        }
+        Shape::Sphere { radius, .. } => extents.push((2.0 * radius, format!("{shape_key}.radius"))),
+        Shape::Cylinder { length, radius, .. } => {
+            extents.push((*length, format!("{shape_key}.length")));
+            if dim > 1 {
+                extents.push((2.0 * radius, format!("{shape_key}.radius")));
+            }
+        }
+    }
+    for (extent, key) in extents {
+        // a little slack: a shape exactly one spacing across is fine
+        if extent < spacing * (1.0 - 1e-9) {
+            return Err(c.fail(
+                &key,
+                format!(
+                    "the shape is {extent:e} across, less than the particle spacing {spacing:e}: it \
+                     cannot be resolved (make it larger or the spacing smaller)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn check_solid_models(m: &Material, mat_key: &str, c: &Checks<'_>) -> Result<(), SceneError> {
     use csph_physics::strength::SolidModelError as E;
     let eos = m.eos.resolve().ok();
@@ -575,6 +650,18 @@ fn check_solid_models(m: &Material, mat_key: &str, c: &Checks<'_>) -> Result<(),
         c.fail(&sub, format!("material '{}': {what}: {err}", m.name))
     };
     if let Some(st) = &m.strength {
+        if matches!(st, csph_physics::strength::StrengthSpec::JohnsonHolmquist2 { .. })
+            && matches!(m.eos, EosSpec::IdealGas { .. } | EosSpec::StiffenedGas { .. })
+        {
+            return Err(c.fail(
+                &format!("{mat_key}.strength.kind"),
+                format!(
+                    "material '{}': the johnson_holmquist2 strength law is for ceramics: it needs a \
+                     solid EOS (kind = \"jh2\", its own polynomial, or \"mie_gruneisen\"), not a gas",
+                    m.name
+                ),
+            ));
+        }
         st.resolve(eos.and_then(|e| e.bulk_modulus()))
             .map_err(|e| fail("strength", e))?;
     }
@@ -594,7 +681,23 @@ fn check_solid_models(m: &Material, mat_key: &str, c: &Checks<'_>) -> Result<(),
     Ok(())
 }
 
+/// Checks an EOS table ([`check_eos_fields`]), then builds it, so that what only the model
+/// can check (an unknown preset, a condition that joins preset and explicit values) is
+/// reported with its file, line and key too.
 fn check_eos(eos: &EosSpec, key: &str, c: &Checks<'_>) -> Result<(), SceneError> {
+    use csph_physics::eos::EosError as E;
+    check_eos_fields(eos, key, c)?;
+    match eos.resolve() {
+        Err(err @ E::UnknownPreset { .. }) => Err(c.fail(&format!("{key}.preset"), err.to_string())),
+        Err(err @ (E::InvalidParameter { key: k, .. } | E::MissingParameter { key: k, .. })) => {
+            Err(c.fail(&format!("{key}.{k}"), err.to_string()))
+        }
+        Err(err) => Err(c.fail(key, err.to_string())),
+        Ok(_) => Ok(()),
+    }
+}
+
+fn check_eos_fields(eos: &EosSpec, key: &str, c: &Checks<'_>) -> Result<(), SceneError> {
     let gamma_ok = |k: &str, g: f64| {
         if g.is_finite() && g > 1.0 {
             Ok(())
@@ -1090,6 +1193,14 @@ pub enum Exact {
 }
 
 impl Exact {
+    /// The adiabatic index of an ideal-gas reference (Riemann, Sedov, Noh).
+    pub fn gamma(&self) -> Option<f64> {
+        match self {
+            Exact::Riemann { gamma, .. } | Exact::Sedov { gamma, .. } | Exact::Noh { gamma, .. } => Some(*gamma),
+            _ => None,
+        }
+    }
+
     /// The measurement window, if given.
     #[inline]
     pub fn window(&self) -> Option<[f64; 2]> {
@@ -1103,6 +1214,9 @@ impl Exact {
         }
     }
 }
+
+/// The most snapshots a run may write (`t_end / output.snapshot_every`).
+pub const MAX_SNAPSHOTS: usize = 10_000;
 
 /// Semantic checks, each naming the key that breaks it.
 struct Checks<'a> {
@@ -1297,10 +1411,27 @@ impl Scene {
             }
             c.vector(&format!("{key}.at"), &pr.at, self.dimension)?;
             c.non_negative(&format!("{key}.every"), pr.every)?;
-            if let Some(m) = &pr.material
-                && !self.materials.iter().any(|x| &x.name == m)
-            {
-                return Err(c.fail(&format!("{key}.material"), format!("unknown material '{m}'")));
+            if let Some(m) = &pr.material {
+                if !self.materials.iter().any(|x| &x.name == m) {
+                    return Err(c.fail(&format!("{key}.material"), format!("unknown material '{m}'")));
+                }
+                if !self.regions.iter().any(|r| &r.material == m) {
+                    return Err(c.fail(
+                        &format!("{key}.material"),
+                        format!("no region is filled with material '{m}': the probe would have no particle to record"),
+                    ));
+                }
+            }
+            if let Some(a) = (0..dim).find(|&a| !inside(pr.at[a], a)) {
+                return Err(c.fail(
+                    &format!("{key}.at"),
+                    format!(
+                        "{} lies outside the domain [{}, {}] on axis {a}",
+                        vec_text(&pr.at),
+                        domain.min[a],
+                        domain.max[a]
+                    ),
+                ));
             }
         }
 
@@ -1355,6 +1486,25 @@ impl Scene {
                     (Some(p), None) => c.finite(&format!("{key}.p"), p)?,
                     (None, Some(e)) => c.finite(&format!("{key}.e"), e)?,
                 }
+                let ideal_gas = self
+                    .materials
+                    .iter()
+                    .find(|m| m.name == r.material)
+                    .is_some_and(|m| matches!(m.eos, EosSpec::IdealGas { .. }));
+                for (name, value) in [("p", r.p), ("e", r.e)] {
+                    if let Some(v) = value
+                        && ideal_gas
+                        && v < 0.0
+                    {
+                        return Err(c.fail(
+                            &format!("{key}.{name}"),
+                            format!(
+                                "must be >= 0 for the ideal gas of material '{}' (p = (gamma - 1) rho e), got {v}",
+                                r.material
+                            ),
+                        ));
+                    }
+                }
             }
             if r.velocity.is_empty() && !written.contains(&format!("{key}.velocity")) {
                 r.velocity = vec![0.0; dim];
@@ -1406,6 +1556,35 @@ impl Scene {
                     c.positive(&format!("{shape_key}.radius"), *radius)?;
                 }
             }
+            check_shape_resolution(&r.shape, &shape_key, spacing, dim, &c)?;
+            let scale = (0..dim)
+                .map(|a| domain.min[a].abs().max(domain.max[a].abs()).max(domain.length(a)))
+                .fold(0.0, f64::max);
+            if spacing < MIN_RELATIVE_SPACING * scale {
+                let k = if r.spacing_scale == 1.0 {
+                    "lattice.spacing".to_string()
+                } else {
+                    format!("{key}.spacing_scale")
+                };
+                return Err(c.fail(
+                    &k,
+                    format!(
+                        "the spacing {spacing:e} of regions[{i}] is below {MIN_RELATIVE_SPACING:e} times the \
+                         domain's coordinates ({scale:e}): neighbouring particles would not have distinct \
+                         positions in double precision"
+                    ),
+                ));
+            }
+            if !(r.rho * spacing.powi(dim as i32)).is_normal() {
+                return Err(c.fail(
+                    &format!("{key}.rho"),
+                    format!(
+                        "a particle's mass rho * spacing^{dim} = {:e} is not a normal double (spacing \
+                         {spacing:e}): scale the units",
+                        r.rho * spacing.powi(dim as i32)
+                    ),
+                ));
+            }
             if let Some(a) = (0..dim).find(|&a| {
                 let (lo, hi) = r.shape.bounds(a);
                 !(inside(lo, a) && inside(hi, a))
@@ -1451,7 +1630,10 @@ impl Scene {
                     ));
                 }
                 if r.vortex.is_some() {
-                    return Err(c.fail(&fk, "a vortex sets its own state: give `density_field` or `vortex`, not both"));
+                    return Err(c.fail(
+                        &fk,
+                        "a vortex sets its own state: give `density_field` or `vortex`, not both",
+                    ));
                 }
             }
             if let Some(Vortex::Gresho { center }) = &r.vortex {
@@ -1499,11 +1681,50 @@ impl Scene {
 
         // Output.
         c.non_negative("output.snapshot_every", self.output.snapshot_every)?;
+        let every = self.output.snapshot_every;
+        if every > 0.0 && self.t_end / every > MAX_SNAPSHOTS as f64 {
+            return Err(c.fail(
+                "output.snapshot_every",
+                format!(
+                    "{every:e} gives t_end / snapshot_every = {:.3e} snapshots, more than the limit of \
+                     {MAX_SNAPSHOTS}; give at least t_end / {MAX_SNAPSHOTS} = {:e} (or 0: none)",
+                    self.t_end / every,
+                    self.t_end / MAX_SNAPSHOTS as f64
+                ),
+            ));
+        }
         c.positive("output.max_energy_drift", self.output.max_energy_drift)?;
 
         // Exact solution.
         if let Some(exact) = &self.exact {
             check_exact(exact, dim, &c)?;
+            crate::validate::check_solution(exact, dim, self.t_end).map_err(|e| {
+                c.fail(
+                    "exact",
+                    format!("the exact solution cannot be computed from these parameters: {e:#}"),
+                )
+            })?;
+            if let Some(g) = exact.gamma() {
+                let gases: Vec<(&str, f64)> = self
+                    .materials
+                    .iter()
+                    .filter_map(|m| match m.eos {
+                        EosSpec::IdealGas { gamma } => Some((m.name.as_str(), gamma)),
+                        _ => None,
+                    })
+                    .collect();
+                if let Some((name, mg)) = gases.first()
+                    && !gases.iter().any(|(_, mg)| (mg - g).abs() <= 1e-12 * g.abs())
+                {
+                    return Err(c.fail(
+                        "exact.gamma",
+                        format!(
+                            "{g} differs from the ideal-gas gamma {mg} of material '{name}': the reference \
+                             would describe another gas than the one simulated"
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }

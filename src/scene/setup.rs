@@ -726,13 +726,19 @@ mod tests {
         assert!(e.to_string().contains("125000000"), "{e}");
         assert!(e.to_string().contains("regions[0]"), "{e}");
         // An absurdly fine sphere lattice saturates its count instead of overflowing.
-        let s = scene(3, 1e-300, &ball(3, 0.5, 1.0, ""), "");
+        let s = scene(3, 1e-8, &ball(3, 0.5, 1.0, ""), "");
         let e = build_particles(&s, &ideal).unwrap_err();
         assert!(e.to_string().contains("more than the limit"), "{e}");
-        // A 0.004-wide box at spacing 0.01 rounds to zero cells.
-        let s = scene(1, 0.01, &boxed(1, 0.0, 0.004, 1.0, ""), "");
-        let e = build_particles(&s, &ideal).unwrap_err();
-        assert!(e.to_string().contains("has no particles"), "{e}");
+        // A 0.004-wide box at spacing 0.01 would round to zero cells: refused when loaded,
+        // as a shape narrower than the spacing is in every dimension
+        for dim in 1..=3 {
+            let mut s = scene(dim, 0.001, &boxed(dim, 0.0, 0.004, 1.0, ""), "");
+            let e = build_particles(&s, &ideal);
+            assert!(e.is_ok(), "{dim}D at spacing 0.001");
+            s.lattice.spacing = 0.01;
+            let e = build_particles(&s, &ideal).unwrap_err();
+            assert!(e.to_string().contains("has no particles"), "{e}");
+        }
         // A failing EOS inverse is reported with the region's key.
         let s = scene(1, 0.1, &boxed(1, 0.0, 1.0, 1.0, ""), "");
         let e = build_particles(&s, &|_, _, _| Err("no inverse".into())).unwrap_err();
@@ -787,10 +793,15 @@ mod tests {
         }
         // a wave that would reach zero density is refused, naming the key
         let bad = text.replace("amplitude = 0.2", "amplitude = 1.5");
-        let err = parse_scene(&bad, "t.toml", &[]).err().expect("|amplitude| >= rho").to_string();
-        assert!(err.contains("density_field.amplitude") && err.contains("reach zero"), "{err}");
+        let err = parse_scene(&bad, "t.toml", &[])
+            .expect_err("|amplitude| >= rho")
+            .to_string();
+        assert!(
+            err.contains("density_field.amplitude") && err.contains("reach zero"),
+            "{err}"
+        );
         let bad = text.replace("wavenumber = 5.0", "wavenumber = 5.0, axis = 1");
-        let err = parse_scene(&bad, "t.toml", &[]).err().expect("axis 1 in 1D").to_string();
+        let err = parse_scene(&bad, "t.toml", &[]).expect_err("axis 1 in 1D").to_string();
         assert!(err.contains("density_field.axis"), "{err}");
     }
 
