@@ -119,9 +119,9 @@ struct DecompositionArgs {
     /// (L, o, g in µs; bw in GB/s; eager limit in bytes). Messages between ranks are really
     /// encoded and decoded, and the measured CPU time charged (every network but `ideal`);
     /// `encode=0` turns that off, `encode=1` on; `progress=F` gives each rank's MPI progress
-    /// thread a share F of its core [0].
-    #[arg(long, value_name = "MODEL", default_value = "ib-hdr")]
-    network: String,
+    /// thread a share F of its core (default 0). Needs --emulate-ranks [ib-hdr].
+    #[arg(long, value_name = "MODEL")]
+    network: Option<String>,
 }
 
 impl DecompositionArgs {
@@ -132,8 +132,34 @@ impl DecompositionArgs {
         if ranks == 0 {
             bail!("--emulate-ranks 0: at least one rank is needed");
         }
-        let network = NetworkModel::parse(&self.network)?;
+        let network = NetworkModel::parse(self.network.as_deref().unwrap_or("ib-hdr"))?;
         Ok(Some(Emulation { ranks, network }))
+    }
+
+    /// The decomposition flags given on the command line (those that only the parallel
+    /// runtime reads), as written.
+    fn given_flags(&self) -> Vec<&'static str> {
+        let given = [
+            ("--threads", self.threads.is_some()),
+            ("--decomposition", self.decomposition.is_some()),
+            ("--sigma", self.sigma.is_some()),
+            ("--balance-every", self.balance_every.is_some()),
+            ("--balance-trigger", self.balance_trigger.is_some()),
+            ("--balance-gain", self.balance_gain.is_some()),
+            ("--balance-method", self.balance_method.is_some()),
+            ("--balance-load", self.balance_load.is_some()),
+            ("--balance-weights", self.balance_weights.is_some()),
+            ("--balance-momentum", self.balance_momentum.is_some()),
+            ("--balance-defer", self.balance_defer.is_some()),
+            ("--placement", self.placement.is_some()),
+            ("--trace-steps", self.trace_steps.is_some()),
+            ("--tree-fanout", self.tree_fanout.is_some()),
+            ("--band-hint", self.band_hint.is_some()),
+            ("--late-rebuild", self.late_rebuild.is_some()),
+            ("--replace", self.replace.is_some()),
+            ("--replace-by", self.replace_by.is_some()),
+        ];
+        given.iter().filter(|(_, g)| *g).map(|(f, _)| *f).collect()
     }
 
     /// The decomposition: CLI flags over the scene's `[decomposition]` keys over defaults;
@@ -143,12 +169,34 @@ impl DecompositionArgs {
         let defaults = DecompositionConfig::default();
         let cells = self.cells.or(spec.cells).or(self.emulate_ranks);
         let checkpoint_every = self.checkpoint_every.or(spec.checkpoint_every).unwrap_or(0);
+        if self.network.is_some() && self.emulate_ranks.is_none() {
+            bail!("--network models the network of emulated ranks: it needs --emulate-ranks P");
+        }
         let Some(cells) = cells else {
             if checkpoint_every > 0 {
                 bail!("--checkpoint-every needs the parallel runtime: give --cells N (N = 1 is fine)");
             }
+            let flags = self.given_flags();
+            if !flags.is_empty() {
+                bail!(
+                    "{} only {} the parallel runtime, which runs with --cells N (N = 1 is fine) or \
+                     a [decomposition] table with `cells`; without it the single-cell driver runs \
+                     and would ignore {}",
+                    flags.join(", "),
+                    if flags.len() == 1 { "applies to" } else { "apply to" },
+                    if flags.len() == 1 { "it" } else { "them" }
+                );
+            }
             return Ok(None);
         };
+        if let Some(t) = self.threads
+            && !(1..=csph_runtime::MAX_THREADS).contains(&t)
+        {
+            bail!(
+                "--threads {t}: must be in 1..={} (each worker is an OS thread)",
+                csph_runtime::MAX_THREADS
+            );
+        }
         let mode: Mode = match (&self.decomposition, spec.mode) {
             (Some(m), _) => m.parse()?,
             (None, Some(m)) => m,
@@ -241,6 +289,12 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Reuse an output folder that holds another run's outputs: remove the files a run
+        /// writes there (used.toml, summary.json, snapshots, profiles, probes, checkpoint, ...)
+        /// first. Other files are kept; a folder that does not look like a csph output folder
+        /// is refused even so.
+        #[arg(long)]
+        overwrite: bool,
         #[command(flatten)]
         decomposition: Box<DecompositionArgs>,
     },
@@ -288,7 +342,12 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 // one write, so that the ranks' lines do not interleave in mpirun's output
-                let line = format!("error (rank {} of {}): {e:#}\n", w.rank(), w.size());
+                let line = format!(
+                    "error (rank {} of {}): {}\n",
+                    w.rank(),
+                    w.size(),
+                    csph::scene::error::escape_controls(&format!("{e:#}"))
+                );
                 {
                     use std::io::Write;
                     let _ = std::io::stderr().lock().write_all(line.as_bytes());
@@ -303,7 +362,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // a user's string in the message is echoed with its control characters escaped
+            eprintln!("error: {}", csph::scene::error::escape_controls(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }
@@ -322,7 +382,7 @@ fn print_outcome(outcome: &RunOutcome, out: &Path) {
     let s = &outcome.summary;
     println!(
         "{}: {} particles, {} steps, {:.3} s wall, {:.3e} particle-steps/s; drift mass {:.1e} momentum {:.1e} energy {:.1e}",
-        s.scene,
+        csph::scene::error::escape_controls(&s.scene),
         s.n_particles,
         s.steps,
         s.wall_s,
@@ -383,6 +443,7 @@ fn real_main() -> Result<()> {
             out,
             set,
             quiet,
+            overwrite,
             decomposition,
         } => {
             let run = RunOptions {
@@ -394,7 +455,13 @@ fn real_main() -> Result<()> {
             let ranks = mpi_ranks();
             let emulate = decomposition.emulation()?;
             let loaded = csph::scene::load_scene(&scene, &run.overrides)?;
-            match decomposition.config(loaded.scene.decomposition.as_ref())? {
+            let config = decomposition.config(loaded.scene.decomposition.as_ref())?;
+            // only the rank that writes looks at the folder (under MPI the others would see
+            // its used.toml)
+            if csph_runtime::Distribution::from_environment().rank() == 0 {
+                csph::output::prepare_run_folder(&out, overwrite)?;
+            }
+            match config {
                 None if ranks > 1 => {
                     bail!(
                         "{ranks} MPI ranks: give --cells N with N ≥ {ranks} (the single-cell driver runs on one rank)"

@@ -101,7 +101,16 @@ pub fn run_parallel_on_rank(loaded: &LoadedScene, opts: &ParallelOptions) -> Res
         output::write_atomic(dir.path("used.toml"), loaded.used_toml.as_bytes())?;
         Some(dir)
     };
-    start(loaded, opts, out, None)
+    start(loaded, opts, out, None, scene_hash(&loaded.used_toml))
+}
+
+/// The fingerprint (FNV-1a, 64 bits) of a run's `used.toml` text: every checkpoint stores it,
+/// and a resume refuses a checkpoint whose fingerprint is not that of the folder's
+/// `used.toml` (the two then belong to different runs).
+pub fn scene_hash(used_toml: &str) -> u64 {
+    used_toml.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// Continues the run whose outputs (and `checkpoint.bin`) are in `dir`; `threads` overrides
@@ -122,6 +131,24 @@ pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Re
     if !ck.exists() {
         bail!("{}: no checkpoint (run with --checkpoint-every N first)", ck.display());
     }
+    let hash = scene_hash(&text);
+    let (version, stored) = Checkpoint::<1>::header(&ck).map_err(|e| anyhow!(e))?;
+    if version != csph_runtime::PROTOCOL_VERSION {
+        bail!(
+            "{}: checkpoint version {version} (this build reads {})",
+            ck.display(),
+            csph_runtime::PROTOCOL_VERSION
+        );
+    }
+    if stored != hash {
+        bail!(
+            "{}: the checkpoint does not belong to {} (scene fingerprints {stored:016x} and {hash:016x}): \
+             it was written by a run of another scene, or used.toml was changed since; resume refuses \
+             to continue one run under another's scene",
+            ck.display(),
+            used.display()
+        );
+    }
     let mut opts = ParallelOptions {
         run: RunOptions {
             out: dir.to_path_buf(),
@@ -131,6 +158,12 @@ pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Re
         ..Default::default()
     };
     if let Some(t) = threads {
+        if t == 0 || t > csph_runtime::MAX_THREADS {
+            bail!(
+                "--threads {t}: must be in 1..={} (each worker is an OS thread)",
+                csph_runtime::MAX_THREADS
+            );
+        }
         opts.decomposition.threads = t;
     }
     let root = Distribution::from_environment().rank() == 0;
@@ -139,7 +172,7 @@ pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Re
     } else {
         Some(OutputDir::create(dir)?)
     };
-    start(&loaded, &opts, out, Some((ck, threads)))
+    start(&loaded, &opts, out, Some((ck, threads)), hash)
 }
 
 type ResumeFrom = Option<(PathBuf, Option<usize>)>;
@@ -149,6 +182,7 @@ fn start(
     opts: &ParallelOptions,
     out: Option<OutputDir>,
     resume: ResumeFrom,
+    scene_hash: u64,
 ) -> Result<Option<ParallelOutcome>> {
     let scene = &loaded.scene;
     let eos = resolve_materials(loaded)?;
@@ -160,6 +194,7 @@ fn start(
         out,
         choice,
         resume,
+        scene_hash,
     };
     match scene.dimension {
         1 => ctx.dim::<1>(),
@@ -176,6 +211,8 @@ struct Ctx<'a> {
     out: Option<OutputDir>,
     choice: MethodChoice,
     resume: ResumeFrom,
+    /// [`scene_hash`] of the run's `used.toml`.
+    scene_hash: u64,
 }
 
 impl Ctx<'_> {
@@ -289,6 +326,11 @@ impl<const D: usize> OutputSink<D> for SceneSink {
     }
 }
 
+/// The index `k` of a snapshot file `snap_k.vtu`.
+fn snapshot_index(file: &str) -> Option<usize> {
+    file.strip_prefix("snap_")?.strip_suffix(".vtu")?.parse().ok()
+}
+
 /// The walls of a scene, scaled with the initial state's largest signal speed (as in the
 /// single-cell driver).
 fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
@@ -367,6 +409,8 @@ fn simulate_boxed<const D: usize>(
     let probe_specs = probe_specs::<D>(scene, &parts);
     let solid_store = parts.solid.is_some();
 
+    // snapshots the run wrote before its checkpoint (a resumed run's series lists them too)
+    let mut snapshots_before = 0;
     let (start, decomposition) = match &ctx.resume {
         Some((path, threads)) => {
             let ck = Checkpoint::<D>::read(path).map_err(|e| anyhow!(e))?;
@@ -374,6 +418,7 @@ fn simulate_boxed<const D: usize>(
             if let Some(t) = threads {
                 cfg.threads = *t;
             }
+            snapshots_before = ck.state.n_out;
             (Start::Resume(Box::new(ck)), cfg)
         }
         None => (Start::Fresh(parts), ctx.opts.decomposition.clone()),
@@ -394,7 +439,14 @@ fn simulate_boxed<const D: usize>(
     let sink: Box<dyn OutputSink<D>> = match &ctx.out {
         Some(dir) => Box::new(SceneSink {
             dir: dir.clone(),
-            series: output::vtk::PvdSeries::new(dir.path("snapshots.pvd")),
+            series: if ctx.resume.is_some() {
+                // the snapshots before the checkpoint stay listed; later ones are written again
+                let mut series = output::vtk::PvdSeries::load(dir.path("snapshots.pvd"))?;
+                series.retain(|_, file| snapshot_index(file).is_some_and(|k| k < snapshots_before));
+                series
+            } else {
+                output::vtk::PvdSeries::new(dir.path("snapshots.pvd"))
+            },
             profiles: scene.output.profiles && D == 1,
             probes: crate::probes::Probes::of(scene, D, solid_store),
         }),
@@ -411,9 +463,7 @@ fn simulate_boxed<const D: usize>(
         }
         None => Distribution::from_environment(),
     };
-    let fingerprint = ctx.loaded.used_toml.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    });
+    let fingerprint = ctx.scene_hash;
     let models = CellModels {
         config: &config,
         eos: &ctx.eos,
@@ -493,14 +543,14 @@ fn simulate_boxed<const D: usize>(
         summary.extra.insert("emulation".into(), emulation_summary(em));
     }
     if let Some(dir) = &ctx.out {
+        // the summary first: no later output can lose it
+        summary.write_json(dir.path("summary.json"))?;
         if scene.output.final_csv {
             output::csv::write_particles_csv(dir.path("final.csv"), &snap)?;
         }
         if D == 1 && scene.output.profiles {
             output::csv::write_profile_csv(dir.path("profile_final.csv"), &snap)?;
         }
-        output::write_damage_map(dir.root(), &snap)?;
-        summary.write_json(dir.path("summary.json"))?;
         output::write_atomic(
             dir.path("trace.json"),
             csph_runtime::output::trace_json(&res.traces).as_bytes(),
@@ -542,19 +592,24 @@ fn simulate_boxed<const D: usize>(
                 serde_json::to_string_pretty(&js)?.as_bytes(),
             )?;
         }
+        // pictures last, and optional
+        output::optional_output("damage.png", output::write_damage_map(dir.root(), &snap));
         if D == 2 {
             let xs: Vec<f64> = snap.x.iter().map(|x| x[0]).collect();
             let ys: Vec<f64> = snap.x.iter().map(|x| x[1]).collect();
             let cells: Vec<f64> = res.final_state.cell.iter().map(|&c| c as f64).collect();
             let title = format!("{} cells ({:?})", decomposition.cells, decomposition.mode);
-            output::plot::scatter_2d(
-                dir.path("decomposition.png"),
-                &title,
-                &xs,
-                &ys,
-                &cells,
-                output::plot::ColourMode::Categorical,
-            )?;
+            output::optional_output(
+                "decomposition.png",
+                output::plot::scatter_2d(
+                    dir.path("decomposition.png"),
+                    &title,
+                    &xs,
+                    &ys,
+                    &cells,
+                    output::plot::ColourMode::Categorical,
+                ),
+            );
         }
     }
     crate::run::check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;

@@ -112,16 +112,26 @@ impl Probes {
                 ..Default::default()
             });
         }
-        line_plot(
-            dir.path("probes.png"),
-            &PlotSpec {
-                title: "Probes: velocity history".into(),
-                x_label: "t".into(),
-                y_label: "v_x".into(),
-                series,
-                ..Default::default()
-            },
-        )?;
+        // the plot is optional: a probe without records (or a plotting failure) leaves the
+        // records written and the run going, with a warning
+        series.retain(|s| !s.points.is_empty());
+        if series.is_empty() {
+            tracing::warn!("probes.png was not written: no probe has a record");
+        } else {
+            crate::output::optional_output(
+                "probes.png",
+                line_plot(
+                    dir.path("probes.png"),
+                    &PlotSpec {
+                        title: "Probes: velocity history".into(),
+                        x_label: "t".into(),
+                        y_label: "v_x".into(),
+                        series,
+                        ..Default::default()
+                    },
+                ),
+            );
+        }
         Ok(())
     }
 }

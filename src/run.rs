@@ -10,7 +10,7 @@ use crate::output::summary::Summary;
 use crate::output::{self, OutputDir, Snapshot};
 use crate::scene::{self, LoadedScene, Scene};
 use crate::validate::{self, ValidationReport};
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Result, anyhow, bail};
 use csph_physics::Vector;
 use csph_physics::boundary::{Domain, Wall, WallSide};
 use csph_physics::diagnostics::{Drift, Totals};
@@ -401,19 +401,21 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let n = parts.len() as f64;
     tracing::info!(scene = %origin, particles = parts.len(), method = %ctx.choice.label(), "run starts");
     let wall0 = Instant::now();
-    let send = |snap: Snapshot, k: usize| -> Result<()> {
-        if writer.is_some() {
-            tx.send(Job::Snapshot(snap, k))
-                .map_err(|_| anyhow!("the output writer stopped (see its error)"))?;
-        }
-        Ok(())
-    };
     let mut failure = None;
+    let mut writer_stopped = false;
     // the next step's size when it was taken from the predicted state (pipelined dt)
     let mut predicted: Option<(f64, usize)> = None;
     loop {
         if t >= next_out - 1e-12 * t_end.max(1.0) {
-            send(snapshot_of(&parts, t, stepper.stats.steps), n_out)?;
+            // a writer that stopped has failed: its error (the real cause) is reported below
+            if writer.is_some()
+                && tx
+                    .send(Job::Snapshot(snapshot_of(&parts, t, stepper.stats.steps), n_out))
+                    .is_err()
+            {
+                writer_stopped = true;
+                break;
+            }
             n_out += 1;
             next_out += every;
         }
@@ -465,15 +467,26 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let writer_result = writer
         .map(|w| w.join().map_err(|_| anyhow!("the output writer panicked"))?)
         .transpose();
+    if let Err(e) = writer_result {
+        // the outputs written so far are kept (each file is written atomically)
+        return Err(e.context(format!(
+            "{origin}: run failed at step {}, t = {t:e}: writing the snapshots failed",
+            stepper.stats.steps
+        )));
+    }
+    if writer_stopped {
+        bail!(
+            "{origin}: run failed at step {}: the output writer stopped",
+            stepper.stats.steps
+        );
+    }
     if let Some(f) = failure {
         // keep what was written (and the probe records up to the failure); report the failure
-        writer_result.context("while writing snapshots")?;
         if let Some(dir) = &ctx.out {
             probes.write(dir)?;
         }
         return Err(f.context(format!("{origin}: run failed")));
     }
-    writer_result.context("while writing snapshots")?;
 
     let now = Totals::of(&parts, &walls);
     let drift = Drift::between(&start, &now);
@@ -520,6 +533,8 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         summary.extra.insert("validation".into(), serde_json::to_value(v)?);
     }
     if let Some(dir) = &ctx.out {
+        // the summary first: no later output can lose it
+        summary.write_json(dir.path("summary.json"))?;
         if scene.output.final_csv {
             output::csv::write_particles_csv(dir.path("final.csv"), &snap)?;
         }
@@ -528,8 +543,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         }
         probes.record(&parts, t, true);
         probes.write(dir)?;
-        output::write_damage_map(dir.root(), &snap)?;
-        summary.write_json(dir.path("summary.json"))?;
+        output::optional_output("damage.png", output::write_damage_map(dir.root(), &snap));
     }
     check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;
     tracing::info!(steps, wall_s, "run finished");

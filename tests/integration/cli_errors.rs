@@ -277,3 +277,283 @@ fn bad_decomposition_key_names_file_line_and_key() {
         "{msg}"
     );
 }
+
+/// `csph run SCENE --quiet --out OUT ARGS...` from the crate root.
+fn run_into(out: &Path, args: &[&str]) -> Output {
+    let mut all = vec![
+        "run",
+        "inputs/sod.toml",
+        "--quiet",
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    all.extend(["--set", "lattice.spacing=0.02"]);
+    all.extend(args);
+    csph(&all)
+}
+
+/// The file names listed by a `.pvd` series, in order.
+fn pvd_files(out: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(out.join("snapshots.pvd")).expect("snapshots.pvd");
+    text.lines()
+        .filter_map(|l| l.split("file=\"").nth(1))
+        .map(|r| r.split('"').next().expect("closing quote").to_string())
+        .collect()
+}
+
+#[test]
+fn a_second_run_into_a_used_folder_is_refused_and_overwrite_clears_it() {
+    let out = scratch("reuse");
+    let o = run_into(&out, &["--set", "output.snapshot_every=0.05"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("snap_00004.vtu").is_file() && out.join("profile_00004.csv").is_file());
+    let used = std::fs::read_to_string(out.join("used.toml")).expect("used.toml");
+    std::fs::write(out.join("notes.txt"), "mine").expect("a file of the user's");
+
+    let o = run_into(&out, &["--set", "t_end=0.1"]);
+    assert!(!o.status.success(), "a second run into the folder must be refused");
+    let msg = stderr(&o);
+    assert!(
+        msg.contains(out.to_str().expect("utf8")) && msg.contains("another run") && msg.contains("--overwrite"),
+        "{msg}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("used.toml")).expect("used.toml"),
+        used,
+        "the refused run wrote into the folder"
+    );
+
+    let o = run_into(
+        &out,
+        &["--overwrite", "--set", "t_end=0.1", "--set", "output.snapshot_every=0"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .expect("list")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        !names
+            .iter()
+            .any(|n| n.starts_with("snap_") || n.starts_with("profile_0")),
+        "the first run's snapshots survived --overwrite: {names:?}"
+    );
+    assert!(
+        names.contains(&"notes.txt".to_string()),
+        "--overwrite removed a file it does not write"
+    );
+    assert!(
+        std::fs::read_to_string(out.join("used.toml"))
+            .expect("used")
+            .contains("t_end = 0.1")
+    );
+}
+
+#[test]
+fn output_folders_that_are_not_a_runs_own_are_refused() {
+    for (dir, why) in [
+        ("/", "filesystem root"),
+        ("..", "working folder or a folder above it"),
+        (".", "working folder or a folder above it"),
+        ("src", "does not look like a csph output folder"),
+    ] {
+        let o = csph(&[
+            "run",
+            "inputs/sod.toml",
+            "--quiet",
+            "--out",
+            dir,
+            "--set",
+            "lattice.spacing=0.02",
+        ]);
+        assert!(!o.status.success(), "--out {dir} was accepted");
+        let msg = stderr(&o);
+        assert!(msg.contains(why), "--out {dir}: {msg}");
+        assert!(!Path::new(env!("CARGO_MANIFEST_DIR")).join("used.toml").exists());
+        assert!(!Path::new(env!("CARGO_MANIFEST_DIR")).join("src/used.toml").exists());
+        // --overwrite does not make them acceptable
+        let o = csph(&["run", "inputs/sod.toml", "--quiet", "--overwrite", "--out", dir]);
+        assert!(!o.status.success(), "--out {dir} --overwrite was accepted");
+    }
+}
+
+#[test]
+fn resume_continues_the_series_and_refuses_another_scenes_checkpoint() {
+    let out = scratch("resume_series");
+    let args = [
+        "--cells",
+        "2",
+        "--checkpoint-every",
+        "20",
+        "--set",
+        "output.snapshot_every=0.02",
+    ];
+    let o = run_into(&out, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let whole = pvd_files(&out);
+    assert_eq!(whole.len(), 11, "{whole:?}");
+    let o = csph(&["resume", out.to_str().expect("utf8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        pvd_files(&out),
+        whole,
+        "the resumed series must list the earlier snapshots too"
+    );
+    let o = csph(&["resume", out.to_str().expect("utf8"), "--threads", "100000"]);
+    assert!(!o.status.success(), "resume --threads 100000 was accepted");
+    assert!(stderr(&o).contains("1024"), "{}", stderr(&o));
+
+    // the scene changed under the checkpoint: refused, naming both files
+    let used = out.join("used.toml");
+    let text = std::fs::read_to_string(&used).expect("used.toml");
+    std::fs::write(&used, text.replace("t_end = 0.2", "t_end = 0.3")).expect("edit");
+    let o = csph(&["resume", out.to_str().expect("utf8")]);
+    assert!(!o.status.success(), "a checkpoint of another scene was resumed");
+    let msg = stderr(&o);
+    assert!(
+        msg.contains("checkpoint.bin") && msg.contains("used.toml") && msg.contains("does not belong"),
+        "{msg}"
+    );
+
+    // a truncated checkpoint is named so, in words
+    std::fs::write(&used, &text).expect("restore");
+    let ck = out.join("checkpoint.bin");
+    let bytes = std::fs::read(&ck).expect("checkpoint");
+    std::fs::write(&ck, &bytes[..bytes.len() / 2]).expect("truncate");
+    let o = csph(&["resume", out.to_str().expect("utf8")]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(msg.contains("truncated") && !msg.contains("UnexpectedEnd"), "{msg}");
+}
+
+#[test]
+fn decomposition_flags_without_cells_are_refused() {
+    let out = scratch("flags_without_cells");
+    for flags in [
+        &["--threads", "0"][..],
+        &["--sigma", "5"],
+        &["--placement", "counts", "--threads", "2"],
+    ] {
+        let o = run_into(&out.join("x"), flags);
+        assert!(!o.status.success(), "{flags:?} without --cells was accepted");
+        let msg = stderr(&o);
+        assert!(msg.contains(flags[0]) && msg.contains("--cells"), "{flags:?}: {msg}");
+    }
+    let o = run_into(&out.join("x"), &["--network", "shm"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--emulate-ranks"), "{}", stderr(&o));
+    assert!(!out.join("x").exists(), "a refused run wrote its folder");
+}
+
+#[test]
+fn thread_counts_beyond_the_limit_are_refused() {
+    let out = scratch("threads");
+    let o = run_into(&out.join("x"), &["--cells", "2", "--threads", "100000"]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(msg.contains("--threads 100000") && msg.contains("1024"), "{msg}");
+    let path = sod_variant("threads_scene", |t| {
+        t + "\n[decomposition]\ncells = 2\nthreads = 100000\n"
+    });
+    let o = csph(&["check", path.to_str().expect("utf8")]);
+    assert!(!o.status.success(), "threads = 100000 passed check");
+    let msg = stderr(&o);
+    assert!(msg.contains("decomposition.threads") && msg.contains("1024"), "{msg}");
+    assert!(
+        msg.contains(&format!(":{}:", line_of(&path, "threads = 100000"))),
+        "{msg}"
+    );
+}
+
+/// A snapshot that cannot be written (a folder sits where its temporary file goes, which
+/// stops root as well) fails the run with the writer's own error, said once; the snapshots
+/// before it are kept.
+#[test]
+fn a_failed_snapshot_write_reports_its_cause_once() {
+    let out = scratch("writer_error");
+    std::fs::write(out.join("used.toml"), "# an earlier run\n").expect("used.toml");
+    std::fs::create_dir_all(out.join("snap_00002.vtu.tmp")).expect("blocking folder");
+    let o = run_into(&out, &["--overwrite", "--set", "output.snapshot_every=0.02"]);
+    assert!(!o.status.success(), "the run must fail");
+    let msg = stderr(&o);
+    assert!(msg.contains("snap_00002.vtu.tmp"), "the cause is not named: {msg}");
+    assert!(!msg.contains("see its error"), "{msg}");
+    assert_eq!(
+        msg.matches("os error").count(),
+        1,
+        "the OS error must be said once: {msg}"
+    );
+    assert!(out.join("snap_00001.vtu").is_file(), "earlier snapshots are kept");
+    assert!(out.join("used.toml").is_file());
+}
+
+/// A probe on a material that no region is filled with used to pass `check` and fail the
+/// run while plotting, after the run, losing summary.json: it is a scene error now; and a
+/// late optional output that cannot be written (probes.png, blocked by a folder where its
+/// temporary file goes) is a warning: the run succeeds and writes its summary.
+#[test]
+fn late_outputs_never_lose_the_summary() {
+    let path = sod_variant("probe_material", |t| {
+        t.replacen(
+            "[[regions]]",
+            "[[materials]]\nname = \"air\"\neos = { kind = \"ideal_gas\", gamma = 1.4 }\n\n[[regions]]",
+            1,
+        ) + "\n[[probes]]\nname = \"mid\"\nat = [0.1]\nmaterial = \"air\"\n"
+    });
+    let o = csph(&["check", path.to_str().expect("utf8")]);
+    assert!(
+        !o.status.success(),
+        "a probe on a material without particles passed check"
+    );
+    let msg = stderr(&o);
+    assert!(msg.contains("probes[0].material") && msg.contains("air"), "{msg}");
+    assert!(
+        msg.contains(&format!(":{}:", line_of(&path, "material = \"air\""))),
+        "{msg}"
+    );
+
+    let path = sod_variant("probe_plot", |t| t + "\n[[probes]]\nname = \"mid\"\nat = [0.1]\n");
+    for cells in [None, Some("2")] {
+        let out = scratch(&format!("late_plot_{}", cells.unwrap_or("1")));
+        std::fs::write(out.join("used.toml"), "# an earlier run\n").expect("used.toml");
+        std::fs::create_dir_all(out.join("probes.png.tmp")).expect("blocking folder");
+        let mut args = vec![
+            "run",
+            path.to_str().expect("utf8"),
+            "--quiet",
+            "--overwrite",
+            "--out",
+            out.to_str().expect("utf8"),
+            "--set",
+            "lattice.spacing=0.02",
+        ];
+        if let Some(c) = cells {
+            args.extend(["--cells", c]);
+        }
+        let o = csph(&args);
+        assert!(
+            o.status.success(),
+            "{cells:?}: a failed plot failed the run: {}",
+            stderr(&o)
+        );
+        assert!(
+            stderr(&o).contains("probes.png"),
+            "{cells:?}: no warning: {}",
+            stderr(&o)
+        );
+        assert!(out.join("summary.json").is_file(), "{cells:?}: summary.json lost");
+        assert!(
+            out.join("probe_mid.csv").is_file(),
+            "{cells:?}: the probe's records lost"
+        );
+    }
+}
+
+#[test]
+fn control_characters_in_user_strings_are_escaped() {
+    let o = csph(&["check", "inputs/sod.toml", "--set", "materials.0.name=a\u{1b}[31mb"]);
+    assert!(!o.status.success());
+    let msg = stderr(&o);
+    assert!(!msg.contains('\u{1b}'), "a raw escape character was echoed: {msg:?}");
+    assert!(msg.contains("a\\u{1b}[31mb"), "{msg}");
+}
