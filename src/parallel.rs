@@ -485,11 +485,12 @@ fn simulate_boxed<const D: usize>(
     };
 
     let snap = snapshot_of_frame(&res.final_state);
-    let validation = scene
-        .exact
-        .as_ref()
-        .map(|ex| validate::compare(ex, &snap))
-        .transpose()?;
+    // a comparison that fails is reported after the outputs and the summary are written
+    let (validation, validation_error) = match scene.exact.as_ref().map(|ex| validate::compare(ex, &snap)) {
+        Some(Ok(v)) => (Some(v), None),
+        Some(Err(e)) => (None, Some(e)),
+        None => (None, None),
+    };
     let drift = match (&res.start_totals, &res.end_totals) {
         (Some(a), Some(b)) => Drift::between(a, b),
         _ => Drift::default(),
@@ -536,6 +537,9 @@ fn simulate_boxed<const D: usize>(
         .insert("command_latency_median_s".into(), res.command_latency.median_s.into());
     if let Some(v) = &validation {
         summary.extra.insert("validation".into(), serde_json::to_value(v)?);
+    }
+    if let Some(e) = &validation_error {
+        summary.extra.insert("validation_error".into(), format!("{e:#}").into());
     }
     let ranks = res.rank_of.iter().copied().max().map(|r| r + 1).unwrap_or(1);
     summary.extra.insert("ranks".into(), ranks.into());
@@ -611,6 +615,11 @@ fn simulate_boxed<const D: usize>(
                 ),
             );
         }
+    }
+    if let Some(e) = validation_error {
+        return Err(e.context(format!(
+            "{origin}: run finished, but comparing it with [exact] failed (the outputs are kept)"
+        )));
     }
     crate::run::check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;
     tracing::info!(steps, wall_s = res.wall_s, "parallel run finished");

@@ -468,7 +468,11 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         .map(|w| w.join().map_err(|_| anyhow!("the output writer panicked"))?)
         .transpose();
     if let Err(e) = writer_result {
-        // the outputs written so far are kept (each file is written atomically)
+        // the outputs written so far are kept (each file is written atomically), and the
+        // probe records up to here are written if they can be
+        if let Some(dir) = &ctx.out {
+            output::optional_output("the probe records", probes.write(dir));
+        }
         return Err(e.context(format!(
             "{origin}: run failed at step {}, t = {t:e}: writing the snapshots failed",
             stepper.stats.steps
@@ -491,11 +495,12 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let now = Totals::of(&parts, &walls);
     let drift = Drift::between(&start, &now);
     let snap = snapshot_of(&parts, t, stepper.stats.steps);
-    let validation = scene
-        .exact
-        .as_ref()
-        .map(|ex| validate::compare(ex, &snap))
-        .transpose()?;
+    // a comparison that fails is reported after the outputs and the summary are written
+    let (validation, validation_error) = match scene.exact.as_ref().map(|ex| validate::compare(ex, &snap)) {
+        Some(Ok(v)) => (Some(v), None),
+        Some(Err(e)) => (None, Some(e)),
+        None => (None, None),
+    };
     let steps = stepper.stats.steps;
     let mut summary = Summary {
         n_particles: parts.len(),
@@ -532,6 +537,9 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     if let Some(v) = &validation {
         summary.extra.insert("validation".into(), serde_json::to_value(v)?);
     }
+    if let Some(e) = &validation_error {
+        summary.extra.insert("validation_error".into(), format!("{e:#}").into());
+    }
     if let Some(dir) = &ctx.out {
         // the summary first: no later output can lose it
         summary.write_json(dir.path("summary.json"))?;
@@ -544,6 +552,11 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
         probes.record(&parts, t, true);
         probes.write(dir)?;
         output::optional_output("damage.png", output::write_damage_map(dir.root(), &snap));
+    }
+    if let Some(e) = validation_error {
+        return Err(e.context(format!(
+            "{origin}: run finished, but comparing it with [exact] failed (the outputs are kept)"
+        )));
     }
     check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;
     tracing::info!(steps, wall_s, "run finished");

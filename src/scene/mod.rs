@@ -606,6 +606,16 @@ p = 0.1
                 .replace("u = 0.0, p = 1.0", "u = 1e308, p = 1.0")
         );
         assert_at(&err_of(&text), ErrorKind::Invalid, line_in(&text, "[exact]"), "exact");
+        // a plate-impact reference for a scene without a solid (it failed after the run)
+        let plate = "\n[exact]\nkind = \"plate_impact\"\nrho0 = 2703.0\nc0 = 5240.0\ns = 1.4\ngamma0 = 2.0\n\
+                     shear_modulus = 2.6e10\nyield_stress = 2.9e8\nimpact_speed = 200.0\n";
+        let text = format!("{SOD}{plate}");
+        assert_at(
+            &err_of(&text),
+            ErrorKind::Invalid,
+            line_in(&text, "plate_impact"),
+            "exact.kind",
+        );
         // a JH-2 strength law on a gas
         let e = err_of(&SOD.replace(
             "gamma = 1.4 }",

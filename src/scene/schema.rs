@@ -1698,6 +1698,13 @@ impl Scene {
         // Exact solution.
         if let Some(exact) = &self.exact {
             check_exact(exact, dim, &c)?;
+            if matches!(exact, Exact::PlateImpact { .. }) && self.materials.iter().all(|m| m.strength.is_none()) {
+                return Err(c.fail(
+                    "exact.kind",
+                    "plate_impact compares the longitudinal stress of a solid: it needs a material with a \
+                     strength law",
+                ));
+            }
             crate::validate::check_solution(exact, dim, self.t_end).map_err(|e| {
                 c.fail(
                     "exact",
