@@ -5,9 +5,10 @@
 //! `domain.periodic` has one flag per axis and every wall has its `position`. The file `inputs/reference.toml`
 //! documents every key with comments.
 //!
-//! The Gresho–Chan vortex profile, Sedov–Taylor, Noh and Hugoniot references named by
-//! `[exact]` are those of `shared/REFERENCES.md` (Toro 2009 Table 4.1 for the Riemann
-//! problems; Kamm & Timmes LA-UR-07-2849 for Sedov; Steinberg UCRL-MA-106439 for tin).
+//! The references named by `[exact]`: Toro 2009 Table 4.1 for the Riemann problems; Kamm &
+//! Timmes LA-UR-07-2849 for Sedov–Taylor; Noh, J. Comput. Phys. 72 (1987) 78; Gresho & Chan,
+//! Int. J. Numer. Meth. Fluids 11 (1990) 621 for the vortex; Steinberg UCRL-MA-106439 for
+//! tin's Hugoniot.
 
 use serde::{Deserialize, Serialize};
 

@@ -31,7 +31,7 @@
 //! is deterministic: regions in order, then sites with x fastest, then y, then z.
 //!
 //! The Gresho–Chan vortex profile is that of Gresho & Chan, Int. J. Numer. Meth. Fluids 11
-//! (1990) 621, as given in `shared/REFERENCES.md`.
+//! (1990) 621.
 
 use super::error::{ErrorKind, SceneError};
 use super::schema::{LatticeKind, Region, Scene, Shape, VelocityField, Vortex};
@@ -837,7 +837,7 @@ mod tests {
         for (x, (v, e)) in p.x.iter().zip(p.v.iter().zip(&p.e)) {
             let (dx, dy) = (x[0] - 0.5, x[1] - 0.5);
             let r = (dx * dx + dy * dy).sqrt();
-            // Reference profile written out independently (shared/REFERENCES.md).
+            // Reference profile written out independently (Gresho & Chan 1990).
             let (v_ref, p_ref) = if r <= 0.2 {
                 (5.0 * r, 5.0 + 12.5 * r * r)
             } else if r <= 0.4 {
