@@ -55,8 +55,9 @@ struct DecompositionArgs {
     #[arg(long, value_name = "METHOD")]
     balance_method: Option<String>,
     /// What the balancer counts as a cell's load (balance mode): `compute` (compute time
-    /// over the window's time) or `busy` (compute + exchange: packing, encoding, unpacking
-    /// messages) [compute].
+    /// over the window's time), `busy` (compute + exchange: packing, encoding, unpacking
+    /// messages) or `pairs` (own pairs + weighted halo pairs and particles: no timing, so
+    /// reproducible; see --balance-weights) [compute].
     #[arg(long, value_name = "LOAD")]
     balance_load: Option<String>,
     /// Weights of a halo pair and of a particle against an own pair in the `pairs` load,
