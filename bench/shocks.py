@@ -150,7 +150,7 @@ def main():
                         plateau, l1, l1n = v["mean_p"] / v["exact_p"] - 1, v["l1_rho"], float("nan")
                     else:
                         plateau, l1, l1n = analyse(rows, s)
-                    print(f"| {name} | {mode} | {s:g} | {plateau * 100:+.3f} % | {l1:.3e} | {l1n:.2f} "
+                    print(f"| {name} | {mode} | {s:g} | {plateau * 100:+.3f} % | {l1:.3e} | {l1n:.3g} "
                           f"| {summ['energy_drift']:.1e} | {summ['wall_s']:.2f} |", flush=True)
 
 
