@@ -207,6 +207,21 @@ fn radius_and_radial(snap: &Snapshot, i: usize, center: &[f64]) -> (f64, f64, [f
     (r, vr, d)
 }
 
+/// A scene's Riemann state as the solver's primitive.
+fn primitive(q: &crate::scene::schema::PrimitiveState) -> Primitive {
+    Primitive {
+        rho: q.rho,
+        u: q.u,
+        p: q.p,
+    }
+}
+
+/// The shocked state of a linear `Us = c0 + s up` Hugoniot: `(Us, ρ, p)`.
+fn hugoniot_state(rho0: f64, c0: f64, s: f64, up: f64) -> (f64, f64, f64) {
+    let us = c0 + s * up;
+    (us, rho0 * us / (us - up), rho0 * us * up)
+}
+
 /// Builds the exact solution a scene declares and evaluates it at `t_end` at a few points,
 /// so that parameters it cannot be computed from (a Riemann problem whose star state does
 /// not converge, a Hugoniot that does not compress) are a scene error at load time, not a
@@ -234,16 +249,7 @@ pub fn check_solution(ex: &Exact, dim: usize, t_end: f64) -> Result<()> {
             ..
         } => {
             let solver = ExactRiemann::new(*gamma)?;
-            let l = Primitive {
-                rho: left.rho,
-                u: left.u,
-                p: left.p,
-            };
-            let r = Primitive {
-                rho: right.rho,
-                u: right.u,
-                p: right.p,
-            };
+            let (l, r) = (primitive(left), primitive(right));
             let mut xs = vec![*x0];
             if let Some([a, b]) = window {
                 xs.extend([*a, *b]);
@@ -262,9 +268,7 @@ pub fn check_solution(ex: &Exact, dim: usize, t_end: f64) -> Result<()> {
         }
         Exact::Gresho { .. } => {}
         Exact::Hugoniot { rho0, c0, s, up, .. } => {
-            let us = c0 + s * up;
-            let rho_h = rho0 * us / (us - up);
-            let ph = rho0 * us * up;
+            let (us, rho_h, ph) = hugoniot_state(*rho0, *c0, *s, *up);
             if !(us > *up && rho_h.is_finite() && ph.is_finite()) {
                 bail!(
                     "the shocked state (Us = c0 + s up = {us:e}, rho = {rho_h:e}, p = {ph:e}) is not a \
@@ -309,16 +313,7 @@ pub fn compare(ex: &Exact, snap: &Snapshot) -> Result<ValidationReport> {
         } => {
             kind = "riemann";
             let solver = ExactRiemann::new(*gamma)?;
-            let l = Primitive {
-                rho: left.rho,
-                u: left.u,
-                p: left.p,
-            };
-            let r = Primitive {
-                rho: right.rho,
-                u: right.u,
-                p: right.p,
-            };
+            let (l, r) = (primitive(left), primitive(right));
             let idx: Vec<usize> = (0..snap.x.len()).filter(|&i| inside(snap.x[i][0])).collect();
             let xs: Vec<f64> = idx.iter().map(|&i| snap.x[i][0]).collect();
             let prof = solver.profile(l, r, *x0, t, &xs)?;
@@ -383,9 +378,7 @@ pub fn compare(ex: &Exact, snap: &Snapshot) -> Result<ValidationReport> {
         }
         Exact::Hugoniot { rho0, c0, s, up, .. } => {
             kind = "hugoniot";
-            let us = c0 + s * up;
-            let ph = rho0 * us * up;
-            let rho_h = rho0 * us / (us - up);
+            let (_, rho_h, ph) = hugoniot_state(*rho0, *c0, *s, *up);
             // shocked particles: those in the window that the shock has reached (p above half the jump)
             let mut sum = 0.0;
             let mut vol = 0.0;
