@@ -43,6 +43,8 @@ pub mod solid;
 pub mod stepper;
 pub mod store;
 pub mod strength;
+#[cfg(test)]
+mod test_de;
 
 /// A D-dimensional vector of `f64` (position, velocity, gradient).
 pub type Vector<const D: usize> = nalgebra::SVector<f64, D>;

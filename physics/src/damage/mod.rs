@@ -216,7 +216,7 @@ impl DamageSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::strength::test_de::{V, parse};
+    use crate::test_de::{V, parse};
 
     #[test]
     fn failed_particles_do_not_pull() {

@@ -9,7 +9,7 @@
 //! * [`MieGruneisen`]: Steinberg's Hugoniot-referenced solid (presets `tin`, `al_6061_t6`,
 //!   `al_2024_t4`, `al_1100_o`, `cu_ofhc`, `lif`);
 //! * [`Jh2Eos`]: the Johnson–Holmquist-2 ceramic polynomial P = K1 μ + K2 μ² + K3 μ³ (preset
-//!   `b4c`; defined with the JH-2 strength model in [`crate::strength`]). It has no energy
+//!   `b4c`; the JH-2 strength model that goes with it is in [`crate::strength`]). It has no energy
 //!   dependence (the JH-2 bulking term is left out), so p(ρ, e) = P(ρ) and c = √(dP/dρ).
 //!
 //! Every model returns the thermodynamically consistent sound speed
@@ -35,6 +35,7 @@
 //! ```
 
 mod ideal_gas;
+mod jh2;
 mod mie_gruneisen;
 mod stiffened_gas;
 
@@ -42,7 +43,7 @@ pub use ideal_gas::IdealGas;
 pub use mie_gruneisen::{HugoniotPoint, MieGruneisen};
 pub use stiffened_gas::StiffenedGas;
 
-pub use crate::strength::Jh2Eos;
+pub use jh2::Jh2Eos;
 
 use serde::{Deserialize, Serialize};
 
@@ -530,7 +531,7 @@ impl EosSpec {
 mod tests {
     use super::*;
     // the test-only map deserializer shared with the strength and damage specs
-    use crate::strength::test_de::{self, V};
+    use crate::test_de::{self, V};
     use serde::de::value::Error as DeError;
 
     fn parse(pairs: &[(&'static str, V)]) -> Result<EosSpec, DeError> {
