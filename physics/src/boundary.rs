@@ -155,12 +155,24 @@ impl Wall {
         self.strength * (q * q * q / 3.0 + d / self.range - 4.0 / 3.0)
     }
 
-    /// Largest stable step for a particle at `x` moving with `v`: inside the barrier a
-    /// fraction of the local oscillation period `2π/ω`, `ω² = |da/dd|`; anywhere, while it
-    /// moves towards the plane, the time it takes to reach it, `d/u` (the Courant number
-    /// then lets it cover only that fraction of its distance in one step, so no step can
-    /// carry a particle through the wall whatever its speed).
-    pub fn max_dt<const D: usize>(&self, x: &Vector<D>, v: &Vector<D>) -> f64 {
+    /// Largest stable step for a particle at `x` moving with `v` with specific internal
+    /// energy `e`: inside the barrier a fraction of the local oscillation period `2π/ω`,
+    /// `ω² = |da/dd|`; anywhere, while it moves towards the plane, the time it takes to
+    /// reach it, `d/u` (the Courant number then lets it cover only that fraction of its
+    /// distance in one step, so no step can carry a particle through the wall whatever its
+    /// speed).
+    ///
+    /// Inside the barrier the step is also held to what the particle's internal energy can
+    /// absorb: the compatible energy update charges the barrier's integration error (the
+    /// difference between the kinetic energy the step gives back and −Δφ; of order
+    /// `(ω dt)² E/8` for the mechanical energy `E = u²/2 + φ` of the motion normal to the
+    /// wall) to `e`. A cold particle striking the wall (the planar Noh problem has
+    /// `E/e ≈ 3·10⁵`) would otherwise take steps whose error exceeds `e` itself, and the
+    /// update would have to be held at a floor that breaks conservation. So
+    /// `ω dt ≤ ENERGY_STEP √(e/E)` (≤ 1, and never below `10⁻³`: a particle with `e = 0`
+    /// is left to the floor); for warm matter or slow approach the oscillation limit
+    /// governs.
+    pub fn max_dt<const D: usize>(&self, x: &Vector<D>, v: &Vector<D>, e: f64) -> f64 {
         let d = self.distance(x);
         let approach = -self.normal_sign() * v[self.axis];
         let reach = if approach > 0.0 && d > 0.0 {
@@ -174,8 +186,20 @@ impl Wall {
         let d = d.max(0.01 * self.range);
         let q = self.range / d;
         let stiffness = 4.0 * self.strength / (self.range * d) * q.powi(4);
-        reach.min(1.0 / stiffness.sqrt())
+        let u = v[self.axis];
+        let mechanical = 0.5 * u * u + self.potential(x);
+        let absorb = if e > 0.0 && mechanical > 0.0 {
+            (Self::ENERGY_STEP * (e / mechanical).sqrt()).clamp(1e-3, 1.0)
+        } else {
+            1.0
+        };
+        reach.min(absorb / stiffness.sqrt())
     }
+
+    /// `ω dt` at which the barrier's integration error per step, `≈ (ω dt)² E/8` before the
+    /// Courant factor, stays a fraction of the particle's internal energy `e` (with the
+    /// Courant number 0.3: `0.3² · 4² / 8 ≈ 0.18 e`); see [`Self::max_dt`].
+    pub const ENERGY_STEP: f64 = 4.0;
 
     /// Whether a particle at `x` is on the plane or beyond it: it has crossed the wall.
     #[inline]
@@ -212,17 +236,46 @@ mod tests {
         };
         let x = Vector::<1>::new(1.0);
         // moving away or at rest: no limit outside the range
-        assert_eq!(w.max_dt(&x, &Vector::<1>::new(1.0)), f64::INFINITY);
+        assert_eq!(w.max_dt(&x, &Vector::<1>::new(1.0), 1.0), f64::INFINITY);
         // approaching at 4: the time to reach the plane
-        assert!((w.max_dt(&x, &Vector::<1>::new(-4.0)) - 0.25).abs() < 1e-15);
+        assert!((w.max_dt(&x, &Vector::<1>::new(-4.0), 1.0) - 0.25).abs() < 1e-15);
         let max = Wall {
             side: WallSide::Max,
             position: 2.0,
             ..w
         };
-        assert!((max.max_dt(&x, &Vector::<1>::new(2.0)) - 0.5).abs() < 1e-15);
+        assert!((max.max_dt(&x, &Vector::<1>::new(2.0), 1.0) - 0.5).abs() < 1e-15);
         assert!(!w.crossed(&x) && w.crossed(&Vector::<1>::new(0.0)) && w.crossed(&Vector::<1>::new(-1e-9)));
         assert!(max.crossed(&Vector::<1>::new(2.5)));
+    }
+
+    #[test]
+    fn a_cold_particle_in_the_barrier_takes_steps_its_energy_can_absorb() {
+        let w = Wall {
+            axis: 0,
+            side: WallSide::Min,
+            position: 0.0,
+            range: 0.1,
+            strength: 1.0,
+        };
+        let x = Vector::<1>::new(0.05);
+        // at rest, outside any approach: ω² = 4 A/(d0 d) (d0/d)⁴ = 4/(0.1·0.05)·16
+        let omega = (4.0 / (0.1 * 0.05) * 16.0f64).sqrt();
+        let v = Vector::<1>::new(0.5);
+        let warm = w.max_dt(&x, &v, 10.0);
+        assert!(
+            (warm - 1.0 / omega).abs() < 1e-12 * warm,
+            "warm matter: the oscillation limit"
+        );
+        // cold: E = u²/2 + φ, ω dt = 4 √(e/E)
+        let e = 1e-6;
+        let mech = 0.125 + w.potential(&x);
+        let cold = w.max_dt(&x, &v, e);
+        let want = Wall::ENERGY_STEP * (e / mech).sqrt() / omega;
+        assert!((cold - want).abs() < 1e-12 * want, "{cold} vs {want}");
+        // colder than the limit can follow: held at ω dt = 1e-3; e = 0 left to the floor
+        assert!((w.max_dt(&x, &v, 1e-20) - 1e-3 / omega).abs() < 1e-12 / omega);
+        assert_eq!(w.max_dt(&x, &v, 0.0), warm);
     }
 
     #[test]

@@ -37,9 +37,12 @@
 //! what a particle holds (a cold particle struck hard in its first step, a fast one in a
 //! wall's barrier), the update is held at an admissible floor ([`COMPATIBLE_FLOOR`]) and
 //! counted ([`StepperStats::energy_floored`]); conservation is then only as good as the drift.
+//! Inside a barrier the wall's step limit keeps its integration error below the particle's
+//! energy ([`Wall::max_dt`]), so a cold stream meets the floor only beyond Mach ~10⁴ (the
+//! Mach-775 wall shock: none, drift 5e-15; it met it twice, drift 5e-5, without the limit).
 //!
 //! The time step is `dt = cfl · min_i min(h_i / v_sig,i, sqrt(h_i/|a_i|), ρ_i/|dρ_i/dt|, e_i/|de_i/dt|)`
-//! (the energy term only while e falls) and the walls' own limit.
+//! (the energy term only while e falls) and the walls' own limit ([`Wall::max_dt`]).
 //!
 //! In this single-cell driver the halo holds the periodic images; a cell actor of the runtime
 //! calls the same phases with its neighbours' boundary particles as the halo.
@@ -1037,7 +1040,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 dt = dt.min(p.e[i] / -p.dedt[i]);
             }
             for w in &self.walls {
-                dt = dt.min(w.max_dt(&p.x[i], &p.v[i]));
+                dt = dt.min(w.max_dt(&p.x[i], &p.v[i], p.e[i]));
             }
             let dt = cfl * dt;
             if dt < best.0 {

@@ -112,10 +112,12 @@ fn an_energy_drift_above_the_limit_fails_the_run() {
 }
 
 /// The compatible energy update (`csph_physics::stepper`, phase 5) conserves the total
-/// energy to round-off on gas scenes without walls, for both schemes and both density
-/// updates: Sod, LeBlanc (10⁷ pressure ratio, 10³ density ratio), Toro 3, Sedov 2D and Noh
-/// 2D. The rate form it replaced drifted by 9e-6 on Sod. Measured drifts are 4e-15 to
-/// 7e-13 (Noh 2D, 9 000 particles); 1e-11 bounds the growth of round-off over the steps
+/// energy to round-off on gas scenes, for both schemes and both density updates: Sod,
+/// LeBlanc (10⁷ pressure ratio, 10³ density ratio), Toro 3, Sedov 2D, Noh 2D, and with
+/// walls the Mach-775 wall shock (its barrier error held below the cold gas's energy by the
+/// wall's step limit; 5e-5 before) and Woodward–Colella's two walls. The rate form it
+/// replaced drifted by 9e-6 on Sod. Measured drifts are 2e-15 to 7e-13 (Noh 2D, 9 000
+/// particles); 1e-11 bounds the growth of round-off over the steps
 /// (a random walk of ~1e-16 per particle-step) with room, and is far below any
 /// integration error (the rate form's is 10⁶ times larger).
 #[test]
@@ -128,6 +130,8 @@ fn energy_is_conserved_to_round_off_on_gas_scenes() {
         ("toro3.toml", &["lattice.spacing=0.005"]),
         ("sedov2d.toml", &["lattice.spacing=0.02"]),
         ("noh2d.toml", &["lattice.spacing=0.02", "t_end=0.1"]),
+        ("wall_shock.toml", &["lattice.spacing=0.005"]),
+        ("woodward_colella.toml", &["lattice.spacing=0.005"]),
     ];
     for (scene, set) in cases {
         let o = run(scene, set);

@@ -366,13 +366,22 @@ fn energy_is_conserved_to_round_off_on_moving_cells() {
     assert!(used.len() >= 8, "only {} cells own particles", used.len());
 }
 
-/// Where the compatible energy update is held at its floor (the cold gas meeting the wall's
-/// barrier: 2 particle-steps, measured) both drivers count it in the summary, the same
-/// number on one cell and on four; a scene that never meets it reports 0.
+/// Where the compatible energy update is held at its floor both drivers count it in the
+/// summary, the same number on one cell and on four; a scene that never meets it reports 0.
+/// The bundled wall shock (Mach 775) no longer meets it (the wall's step limit keeps the
+/// barrier's error below the particles' energy: `Wall::max_dt`), so the gas here is made
+/// 10⁷ times colder (p = 1e-13, Mach ~2.5·10⁵), beyond that limit's floor of `ω dt = 10⁻³`:
+/// 36 particle-steps, measured.
 #[test]
 fn the_energy_floor_is_counted_by_both_drivers() {
     let floored = |s: &csph::output::summary::Summary| s.extra.get("energy_floored").and_then(|v| v.as_u64());
-    let loaded = scene("wall_shock.toml", &[]);
+    let bundled = run_loaded(&scene("wall_shock.toml", &[]), &quiet()).expect("wall shock");
+    assert_eq!(
+        floored(&bundled.summary),
+        Some(0),
+        "the bundled wall shock is not floored"
+    );
+    let loaded = scene("wall_shock.toml", &["regions.0.p=1e-13"]);
     let single = run_loaded(&loaded, &quiet()).expect("single-cell run");
     let opts = ParallelOptions {
         run: quiet(),
@@ -385,7 +394,7 @@ fn the_energy_floor_is_counted_by_both_drivers() {
     };
     let par = run_parallel_loaded(&loaded, &opts).expect("parallel run");
     let n = floored(&single.summary).expect("energy_floored in the summary");
-    assert!(n >= 1, "the wall shock meets the floor");
+    assert!(n >= 1, "the colder wall shock meets the floor");
     assert_eq!(floored(&par.outcome.summary), Some(n), "4 cells count the same");
     let sod = run_loaded(&scene("sod.toml", &[]), &quiet()).expect("sod");
     assert_eq!(floored(&sod.summary), Some(0));
