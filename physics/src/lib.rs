@@ -8,7 +8,8 @@
 //!   for second order) are allocated only when the scene's method needs them.
 //! * [`kernel`] — smoothing kernels (cubic B-spline, Wendland C2/C4), normalised in 1/2/3D.
 //! * [`neighbour`] — cell-list neighbour search producing pair lists, checked against brute force.
-//! * [`eos`] — equations of state (ideal gas, stiffened gas, Mie–Grüneisen).
+//! * [`eos`] — equations of state (ideal gas, stiffened gas, Mie–Grüneisen, the JH-2
+//!   ceramic polynomial), one file each.
 //! * [`riemann`] — pair Riemann solvers used at every contact (acoustic, HLLC).
 //! * [`exact`] — exact reference solutions (ideal-gas Riemann problem, Sedov, Noh, Gresho).
 //! * [`scheme`] — the pair interactions: [`scheme::Csph`] (Parshikov & Medin 2002) and
@@ -19,6 +20,12 @@
 //!   actor runs: kick/drift → state → own pairs → halo pairs → kick.
 //! * [`boundary`] — periodic images (as ghost particles) and rigid walls (potential barriers).
 //! * [`diagnostics`] — conserved totals and their drift.
+//! * [`halo`] — the boundary particles a cell receives from its neighbours (and periodic
+//!   images), as the pair loops read them; [`columns`] — the per-field byte columns that
+//!   carry particles and halos between cells, only the fields a scene's models declare.
+//! * [`cell_stepper`] — the stepper behind one object-safe interface, so the runtime is
+//!   compiled once per dimension whatever the kernel and scheme.
+//! * [`error`] — the physics errors (bad particle state, with particle id and step).
 //! * [`strength`], [`damage`] — constitutive models for solids (von Mises, Johnson–Cook,
 //!   JH-2; Johnson–Cook damage, spall cutoff, the pair-density fracture rule) as pure
 //!   per-particle functions, which [`solid`] applies in the kicks and
