@@ -20,9 +20,9 @@
 //!   actor runs: kick/drift → state → own pairs → halo pairs → kick.
 //! * [`boundary`] — periodic images (as ghost particles) and rigid walls (potential barriers).
 //! * [`diagnostics`] — conserved totals and their drift.
-//! * [`halo`] — the boundary particles a cell receives from its neighbours (and periodic
-//!   images), as the pair loops read them; [`columns`] — the per-field byte columns that
-//!   carry particles and halos between cells, only the fields a scene's models declare.
+//! * [`halo`] — foreign particles a pair loop reads but does not update (periodic images,
+//!   neighbour cells' boundary particles), with only the fields the scene's models read;
+//!   [`columns`] — serde helpers that carry each such column as one byte string.
 //! * [`cell_stepper`] — the stepper behind one object-safe interface, so the runtime is
 //!   compiled once per dimension whatever the kernel and scheme.
 //! * [`error`] — the physics errors (bad particle state, with particle id and step).
