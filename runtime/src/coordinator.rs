@@ -21,180 +21,18 @@ use csph_physics::Vector;
 use csph_physics::boundary::Domain;
 use csph_physics::diagnostics::Totals;
 use csph_physics::stepper::FRAMES_ALL;
-use serde::{Deserialize, Serialize};
+
+pub use crate::message::CoordinatorState;
+pub use crate::report::{LoadRow, StepStat};
 
 use crate::config::{BalanceLoad, BalanceMethod, DecompositionConfig, LateRebuild, Mode, ReplaceWeight};
 use crate::emulate::ActorClock;
-use crate::geometry::{Link, balance_shifts, balance_shifts_extent, links_from_needs};
+use crate::geometry::{balance_shifts, balance_shifts_extent, links_from_needs};
 use crate::message::{EarlyReport, Message, StepCommand, StepReport, Topology};
 use crate::placement;
 use crate::probe::{ProbeSample, ProbeSpec};
 use crate::transport::{Envelope, Receiver, Transport};
 use crate::tree::Tree;
-
-/// One row of `load.csv`: the load of every cell over a balancing window.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LoadRow {
-    /// Step at which the window ended.
-    pub step: u64,
-    /// Time.
-    pub time: f64,
-    /// `L_i = t_compute / t_total` per cell over the window.
-    pub load: Vec<f64>,
-    /// Compute seconds per cell over the window.
-    pub compute_s: Vec<f64>,
-    /// Exchange seconds per cell over the window.
-    #[serde(default)]
-    pub exchange_s: Vec<f64>,
-    /// (own pairs, halo pairs, particles) per cell, summed over the window's steps.
-    #[serde(default)]
-    pub work: Vec<[f64; 3]>,
-    /// max L / mean L.
-    pub imbalance: f64,
-    /// Σ compute / (N · max compute): the compute share of step time if every cell had its own
-    /// core and a step lasted as long as the slowest cell's compute.
-    pub emulated_share: f64,
-    /// Max / mean of the ranks' compute seconds over the window (1 on one rank).
-    #[serde(default)]
-    pub rank_imbalance: f64,
-    /// Cells moved to another rank at this step (re-placement; 0 on one rank).
-    #[serde(default)]
-    pub moved: usize,
-}
-
-/// Per-step numbers the coordinator sees.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct StepStat {
-    /// Step.
-    pub step: u64,
-    /// Wall seconds from broadcasting the command to the last report.
-    pub wall_s: f64,
-    /// Σ compute seconds over cells.
-    pub compute_sum_s: f64,
-    /// max compute seconds over cells.
-    pub compute_max_s: f64,
-    /// Σ wait seconds over cells.
-    pub wait_sum_s: f64,
-    /// Σ exchange seconds.
-    pub exchange_sum_s: f64,
-    /// Whether the step rebuilt (after its drift, in a redo, or at its end).
-    pub rebuild: bool,
-    /// Largest command latency (s) over cells.
-    pub command_latency_max_s: f64,
-    /// Whether it rebuilt at its end (a late rebuild that was not redone).
-    pub late: bool,
-}
-
-/// Everything the coordinator carries from step to step (what a checkpoint stores besides
-/// the particles).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct CoordinatorState<const D: usize> {
-    /// Time.
-    pub t: f64,
-    /// Steps completed.
-    pub step: u64,
-    /// Next snapshot time.
-    pub next_out: f64,
-    /// Snapshots decided so far.
-    pub n_out: usize,
-    /// Generators.
-    pub generators: Vec<Vector<D>>,
-    /// Links of the last rebuild.
-    pub links: Vec<Vec<Link<D>>>,
-    /// Generators to apply at the next rebuild.
-    pub pending: Option<Vec<Vector<D>>>,
-    /// The step at which `pending` was decided, and the balancing part of that move (it
-    /// becomes `balance_prev` when the move is applied).
-    #[serde(default)]
-    pub pending_since: Option<(u64, Vec<Vector<D>>)>,
-    /// Σ matter displacement per cell since the last applied generator move.
-    pub flow_acc: Vec<Vector<D>>,
-    /// Σ compute seconds per cell since the last balance.
-    pub compute_acc: Vec<f64>,
-    /// Σ wall seconds per cell since the last balance.
-    pub total_acc: Vec<f64>,
-    /// Σ exchange seconds per cell since the last balance (the `busy` load).
-    pub exchange_acc: Vec<f64>,
-    /// Σ (own pairs, halo pairs, particles) per cell since the last balance (the `pairs` load).
-    pub work_acc: Vec<[f64; 3]>,
-    /// Totals at the start.
-    pub start_totals: Option<Totals<D>>,
-    /// Totals of the last step.
-    pub last_totals: Option<Totals<D>>,
-    /// Balancing history.
-    pub load_rows: Vec<LoadRow>,
-    /// Collective rebuild steps so far (redone steps included).
-    pub rebuilds: u64,
-    /// Steps redone because the pair list was stale after the drift (pipelined time step).
-    #[serde(default)]
-    pub redos: u64,
-    /// Rebuild rounds that took the band round: without a band hint (the initial pass, a
-    /// redo, the first rebuild of a run) or with one short of the exact band.
-    #[serde(default)]
-    pub band_rounds: u64,
-    /// Of the rebuilds, those taken at the end of a step ([`StepCommand::late`]).
-    #[serde(default)]
-    pub late_rebuilds: u64,
-    /// Largest smoothing length in the cells' last end-of-step reports (0: none yet): the
-    /// next rebuild's band hint is `config.band_hint · reach · h_max`.
-    #[serde(default)]
-    pub h_max: f64,
-    /// Mid-range of the velocities in the cells' last end-of-step reports (`None`: none yet):
-    /// the next rebuild's reference velocity for the skin test.
-    #[serde(default)]
-    pub frame_velocity: Option<Vector<D>>,
-    /// The command for the next step (stored in a checkpoint; the resumed run starts with it).
-    pub next: Option<StepCommand<D>>,
-    /// Per probe: the time of its next record.
-    #[serde(default)]
-    pub probe_next: Vec<f64>,
-    /// Per probe: its records `[t, values…]` so far.
-    #[serde(default)]
-    pub probe_rows: Vec<Vec<Vec<f64>>>,
-    /// Per cell: the balancing part of the last generator move (second-order diffusion).
-    #[serde(default)]
-    pub balance_prev: Vec<Vector<D>>,
-    /// The step that closed the last balancing window (0: none yet). Read only with
-    /// `config.balance_trigger`, whose windows do not fall on multiples of K.
-    #[serde(default)]
-    pub window_start: u64,
-}
-
-impl<const D: usize> CoordinatorState<D> {
-    /// The state before the initial pass.
-    pub fn new(generators: Vec<Vector<D>>) -> Self {
-        let n = generators.len();
-        CoordinatorState {
-            t: 0.0,
-            step: 0,
-            next_out: 0.0,
-            n_out: 0,
-            generators,
-            links: vec![Vec::new(); n],
-            pending: None,
-            pending_since: None,
-            flow_acc: vec![Vector::zeros(); n],
-            compute_acc: vec![0.0; n],
-            total_acc: vec![0.0; n],
-            exchange_acc: vec![0.0; n],
-            work_acc: vec![[0.0; 3]; n],
-            start_totals: None,
-            last_totals: None,
-            load_rows: Vec::new(),
-            rebuilds: 0,
-            redos: 0,
-            band_rounds: 0,
-            late_rebuilds: 0,
-            h_max: 0.0,
-            frame_velocity: None,
-            next: None,
-            probe_next: Vec::new(),
-            probe_rows: Vec::new(),
-            balance_prev: Vec::new(),
-            window_start: 0,
-        }
-    }
-}
 
 /// What the coordinator returns.
 pub(crate) struct CoordOutcome<const D: usize> {

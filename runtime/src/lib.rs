@@ -15,7 +15,10 @@
 //!
 //! * [`config`] — decomposition parameters and their validation;
 //! * [`geometry`] — generators, assignment, links, halo bands, balancing shifts;
-//! * [`message`] — the message vocabulary; [`transport`] — the transport interface;
+//! * [`coordinator`] — the coordinator actor: time step, rebuild schedule, balancing windows,
+//!   re-placement of cells on ranks;
+//! * [`message`] — the message vocabulary and its payloads; [`report`] — load rows and step
+//!   numbers; [`transport`] — the transport interface;
 //! * [`output`] — writer, checkpoints, Chrome trace, load table;
 //! * [`placement`] — cells on ranks by generator position; [`probe`] — probe records;
 //! * [`emulate`] — many ranks in one process: LogGP network model and virtual clocks;
@@ -36,6 +39,7 @@ pub mod mpi;
 pub mod output;
 pub mod placement;
 pub mod probe;
+pub mod report;
 pub mod transport;
 pub mod tree;
 

@@ -1,6 +1,7 @@
 //! Every message kind of the runtime, in one enum, with serde-serialisable payloads: the
 //! transport carries a [`Message`] without looking inside, so an MPI or emulated-network
-//! transport only has to serialise it.
+//! transport only has to serialise it. The payloads are plain data, the coordinator's run
+//! state of a checkpoint ([`CoordinatorState`]) included: this module depends on no actor.
 
 use csph_physics::diagnostics::Totals;
 use csph_physics::halo::Halo;
@@ -10,6 +11,7 @@ use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::Link;
+use crate::report::LoadRow;
 
 /// Own particles in transit (migration, output frames, checkpoints): every field a cell needs
 /// to continue integrating them, plus the half-step values when they move mid-step.
@@ -547,7 +549,7 @@ pub enum Message<const D: usize> {
     /// Coordinator → writer: new probe records `(probe index, [t, values…])`.
     ProbeRows(Vec<(u32, Vec<f64>)>),
     /// Coordinator → writer: the run state for a checkpoint.
-    CheckpointMeta(Box<crate::coordinator::CoordinatorState<D>>),
+    CheckpointMeta(Box<CoordinatorState<D>>),
     /// Coordinator → writer: everything is done. Coordinator → a rank's host (MPI): no more
     /// cells will move to this rank.
     Done,
@@ -581,6 +583,117 @@ pub struct Adoption<const D: usize> {
     pub particles: ParticleBatch<D>,
     /// The step it is about to take (snapshot and checkpoint already done by the old host).
     pub command: StepCommand<D>,
+}
+
+/// Everything the coordinator carries from step to step (what a checkpoint stores besides
+/// the particles).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CoordinatorState<const D: usize> {
+    /// Time.
+    pub t: f64,
+    /// Steps completed.
+    pub step: u64,
+    /// Next snapshot time.
+    pub next_out: f64,
+    /// Snapshots decided so far.
+    pub n_out: usize,
+    /// Generators.
+    pub generators: Vec<Vector<D>>,
+    /// Links of the last rebuild.
+    pub links: Vec<Vec<Link<D>>>,
+    /// Generators to apply at the next rebuild.
+    pub pending: Option<Vec<Vector<D>>>,
+    /// The step at which `pending` was decided, and the balancing part of that move (it
+    /// becomes `balance_prev` when the move is applied).
+    #[serde(default)]
+    pub pending_since: Option<(u64, Vec<Vector<D>>)>,
+    /// Σ matter displacement per cell since the last applied generator move.
+    pub flow_acc: Vec<Vector<D>>,
+    /// Σ compute seconds per cell since the last balance.
+    pub compute_acc: Vec<f64>,
+    /// Σ wall seconds per cell since the last balance.
+    pub total_acc: Vec<f64>,
+    /// Σ exchange seconds per cell since the last balance (the `busy` load).
+    pub exchange_acc: Vec<f64>,
+    /// Σ (own pairs, halo pairs, particles) per cell since the last balance (the `pairs` load).
+    pub work_acc: Vec<[f64; 3]>,
+    /// Totals at the start.
+    pub start_totals: Option<Totals<D>>,
+    /// Totals of the last step.
+    pub last_totals: Option<Totals<D>>,
+    /// Balancing history.
+    pub load_rows: Vec<LoadRow>,
+    /// Collective rebuild steps so far (redone steps included).
+    pub rebuilds: u64,
+    /// Steps redone because the pair list was stale after the drift (pipelined time step).
+    #[serde(default)]
+    pub redos: u64,
+    /// Rebuild rounds that took the band round: without a band hint (the initial pass, a
+    /// redo, the first rebuild of a run) or with one short of the exact band.
+    #[serde(default)]
+    pub band_rounds: u64,
+    /// Of the rebuilds, those taken at the end of a step ([`StepCommand::late`]).
+    #[serde(default)]
+    pub late_rebuilds: u64,
+    /// Largest smoothing length in the cells' last end-of-step reports (0: none yet): the
+    /// next rebuild's band hint is `config.band_hint · reach · h_max`.
+    #[serde(default)]
+    pub h_max: f64,
+    /// Mid-range of the velocities in the cells' last end-of-step reports (`None`: none yet):
+    /// the next rebuild's reference velocity for the skin test.
+    #[serde(default)]
+    pub frame_velocity: Option<Vector<D>>,
+    /// The command for the next step (stored in a checkpoint; the resumed run starts with it).
+    pub next: Option<StepCommand<D>>,
+    /// Per probe: the time of its next record.
+    #[serde(default)]
+    pub probe_next: Vec<f64>,
+    /// Per probe: its records `[t, values…]` so far.
+    #[serde(default)]
+    pub probe_rows: Vec<Vec<Vec<f64>>>,
+    /// Per cell: the balancing part of the last generator move (second-order diffusion).
+    #[serde(default)]
+    pub balance_prev: Vec<Vector<D>>,
+    /// The step that closed the last balancing window (0: none yet). Read only with
+    /// `config.balance_trigger`, whose windows do not fall on multiples of K.
+    #[serde(default)]
+    pub window_start: u64,
+}
+
+impl<const D: usize> CoordinatorState<D> {
+    /// The state before the initial pass.
+    pub fn new(generators: Vec<Vector<D>>) -> Self {
+        let n = generators.len();
+        CoordinatorState {
+            t: 0.0,
+            step: 0,
+            next_out: 0.0,
+            n_out: 0,
+            generators,
+            links: vec![Vec::new(); n],
+            pending: None,
+            pending_since: None,
+            flow_acc: vec![Vector::zeros(); n],
+            compute_acc: vec![0.0; n],
+            total_acc: vec![0.0; n],
+            exchange_acc: vec![0.0; n],
+            work_acc: vec![[0.0; 3]; n],
+            start_totals: None,
+            last_totals: None,
+            load_rows: Vec::new(),
+            rebuilds: 0,
+            redos: 0,
+            band_rounds: 0,
+            late_rebuilds: 0,
+            h_max: 0.0,
+            frame_velocity: None,
+            next: None,
+            probe_next: Vec::new(),
+            probe_rows: Vec::new(),
+            balance_prev: Vec::new(),
+            window_start: 0,
+        }
+    }
 }
 
 impl<const D: usize> Message<D> {

@@ -9,8 +9,8 @@ use csph_physics::boundary::Domain;
 use serde::{Deserialize, Serialize};
 
 use crate::config::DecompositionConfig;
-use crate::coordinator::{CoordinatorState, LoadRow};
-use crate::message::{Frame, FramePurpose, Message, ParticleBatch, TraceEvent};
+use crate::message::{CoordinatorState, Frame, FramePurpose, Message, ParticleBatch, TraceEvent};
+use crate::report::LoadRow;
 use crate::transport::Receiver;
 
 /// Every cell's particles at one instant, wrapped into the box and ordered by id.
