@@ -448,19 +448,23 @@ mod tests {
         // 1000 times the bytes: far more than 5 times the CPU time
         assert!(enc_big > 5.0 * enc_small, "encode {enc_small:e} -> {enc_big:e} s");
         assert!(dec_big > 5.0 * dec_small, "decode {dec_small:e} -> {dec_big:e} s");
-        // both about the measured cost of doing it (the same work, timed here)
+        // both of the order of the measured cost of doing it (the same work, timed here on
+        // this thread's CPU clock): the charge is a measurement, not a model. The band is
+        // wide (1/20 to 20 times) because two timings of the same work differ by several
+        // times on a shared 2-core machine (7.7x was seen with a 5x band); a charge from a
+        // bandwidth model or a constant would be off by orders of magnitude at 100 000 rows
         let t0 = thread_cpu_s();
         let b = encode_for_network(0, 2, &rows(100_000)).unwrap();
         let t1 = thread_cpu_s();
         let _m: Message<2> = decode_from_network(&b).unwrap();
         let t2 = thread_cpu_s();
         assert!(
-            enc_big > 0.2 * (t1 - t0) && enc_big < 5.0 * (t1 - t0),
+            enc_big > 0.05 * (t1 - t0) && enc_big < 20.0 * (t1 - t0),
             "{enc_big:e} vs {:e}",
             t1 - t0
         );
         assert!(
-            dec_big > 0.2 * (t2 - t1) && dec_big < 5.0 * (t2 - t1),
+            dec_big > 0.05 * (t2 - t1) && dec_big < 20.0 * (t2 - t1),
             "{dec_big:e} vs {:e}",
             t2 - t1
         );
