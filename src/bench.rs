@@ -20,6 +20,7 @@
 //! Wall times are those of the stepping loop ([`crate::output::summary::Summary::wall_s`]):
 //! scene loading, particle set-up and the initial state are not counted.
 
+use crate::output::csv::csv_text;
 use crate::output::plot::{PlotSpec, Series, SeriesStyle, line_plot};
 use crate::output::{OutputDir, write_atomic};
 use crate::run::{RunOptions, count_particles, method_choice, run_loaded};
@@ -469,47 +470,55 @@ fn opt<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
     v.map(f).unwrap_or_default()
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 fn precision_csv(rows: &[PrecisionRow]) -> String {
-    let mut s = String::from(
-        "scene,method,order,n,steps,wall_s,l1_rho,l1_v,l1_p,spacing,dim,order_rho,order_v,order_p,cpu_s,wait_s,energy_drift,\
-         status,message\n",
-    );
-    for r in rows {
+    let header = [
+        "scene",
+        "method",
+        "order",
+        "n",
+        "steps",
+        "wall_s",
+        "l1_rho",
+        "l1_v",
+        "l1_p",
+        "spacing",
+        "dim",
+        "order_rho",
+        "order_v",
+        "order_p",
+        "cpu_s",
+        "wait_s",
+        "energy_drift",
+        "status",
+        "message",
+    ]
+    .map(String::from);
+    let records = rows.iter().map(|r| {
         let l1 = |q: usize| opt(r.l1, |l| format!("{:.6e}", l[q]));
         let oo = |q: usize| opt(r.observed_order, |o| format!("{:.4}", o[q]));
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.scene,
-            r.method,
+        [
+            r.scene.clone(),
+            r.method.clone(),
             opt(r.order, |o| o.to_string()),
-            r.n,
+            r.n.to_string(),
             opt(r.steps, |v| v.to_string()),
             opt(r.wall_s, |w| format!("{w:.4}")),
             l1(0),
             l1(1),
             l1(2),
-            r.spacing,
-            r.dim,
+            r.spacing.to_string(),
+            r.dim.to_string(),
             oo(0),
             oo(1),
             oo(2),
             opt(r.cpu_s, |c| format!("{c:.4}")),
             opt(r.wait_s, |c| format!("{c:.4}")),
             opt(r.energy_drift, |e| format!("{e:.3e}")),
-            if r.failure.is_some() { "failed" } else { "ok" },
-            csv_field(r.failure.as_deref().unwrap_or(""))
-        );
-    }
-    s
+            if r.failure.is_some() { "failed" } else { "ok" }.to_string(),
+            r.failure.clone().unwrap_or_default(),
+        ]
+    });
+    csv_text(std::iter::once(header).chain(records))
 }
 
 fn fmt_order(o: f64) -> String {
@@ -836,29 +845,40 @@ pub fn throughput(args: &CommonArgs, reps: Option<usize>) -> Result<Vec<Throughp
 }
 
 fn throughput_csv(rows: &[ThroughputRow]) -> String {
-    let mut s = String::from(
-        "case,method,rep,n,steps,wall_s,particle_steps_per_s,list_neighbours,rebuilds,cpu_s,wait_s,status,message\n",
-    );
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{:.4},{:.4e},{:.2},{},{},{},{},{}",
-            r.case,
-            r.method,
-            r.rep,
-            r.n,
-            r.steps,
-            r.wall_s,
-            r.particle_steps_per_s,
-            r.list_neighbours,
-            r.rebuilds,
+    let header = [
+        "case",
+        "method",
+        "rep",
+        "n",
+        "steps",
+        "wall_s",
+        "particle_steps_per_s",
+        "list_neighbours",
+        "rebuilds",
+        "cpu_s",
+        "wait_s",
+        "status",
+        "message",
+    ]
+    .map(String::from);
+    let records = rows.iter().map(|r| {
+        [
+            r.case.clone(),
+            r.method.clone(),
+            r.rep.to_string(),
+            r.n.to_string(),
+            r.steps.to_string(),
+            format!("{:.4}", r.wall_s),
+            format!("{:.4e}", r.particle_steps_per_s),
+            format!("{:.2}", r.list_neighbours),
+            r.rebuilds.to_string(),
             opt(r.cpu_s, |c| format!("{c:.4}")),
             opt(r.wait_s, |c| format!("{c:.4}")),
-            if r.failure.is_some() { "failed" } else { "ok" },
-            csv_field(r.failure.as_deref().unwrap_or(""))
-        );
-    }
-    s
+            if r.failure.is_some() { "failed" } else { "ok" }.to_string(),
+            r.failure.clone().unwrap_or_default(),
+        ]
+    });
+    csv_text(std::iter::once(header).chain(records))
 }
 
 fn throughput_markdown(cases: &[ThroughputCase], rows: &[ThroughputRow], reps: usize) -> String {
@@ -981,7 +1001,7 @@ mod tests {
 
     #[test]
     fn csv_fields_with_commas_are_quoted() {
-        assert_eq!(csv_field("a, \"b\""), "\"a, \"\"b\"\"\"");
-        assert_eq!(csv_field("plain"), "plain");
+        let text = crate::output::csv::csv_text([["a, \"b\"", "plain", "", "1.5e0"]]);
+        assert_eq!(text, "\"a, \"\"b\"\"\",plain,,1.5e0\n");
     }
 }

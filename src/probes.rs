@@ -13,6 +13,7 @@ use anyhow::Result;
 use csph_physics::Vector;
 use csph_physics::store::Particles;
 
+use crate::output::csv::csv_text;
 use crate::output::plot::{PlotSpec, Series, line_plot};
 use crate::output::{OutputDir, write_atomic};
 use crate::scene::schema::{Probe, ProbeKind, Scene};
@@ -97,13 +98,9 @@ impl Probes {
         }
         let mut series = Vec::new();
         for tr in &self.tracks {
-            let mut text = tr.columns.join(",");
-            text.push('\n');
-            for r in &tr.rows {
-                let line: Vec<String> = r.iter().map(|v| format!("{v:e}")).collect();
-                text.push_str(&line.join(","));
-                text.push('\n');
-            }
+            let header = std::iter::once(tr.columns.clone());
+            let rows = tr.rows.iter().map(|r| r.iter().map(|v| format!("{v:e}")).collect());
+            let text = csv_text(header.chain(rows));
             write_atomic(dir.path(format!("probe_{}.csv", tr.spec.name)), text.as_bytes())?;
             let vx = tr.columns.iter().position(|c| c == "vx").unwrap_or(0);
             series.push(Series {

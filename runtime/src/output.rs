@@ -95,7 +95,7 @@ impl<const D: usize> Checkpoint<D> {
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())
             .map_err(|e| format!("checkpoint encoding: {e}"))?;
-        write_atomic(path, &bytes)
+        write_atomic(path, &bytes).map_err(|e| e.to_string())
     }
 
     /// The format version and the scene fingerprint at the start of a checkpoint file,
@@ -132,24 +132,80 @@ fn decode_error_words(e: &bincode::error::DecodeError, len: usize) -> String {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let result = (|| -> Result<(), String> {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| format!("creating '{}': {e}", tmp.display()))?;
-        f.write_all(bytes)
-            .and_then(|()| f.sync_all())
-            .map_err(|e| format!("writing '{}': {e}", tmp.display()))?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(|e| format!("renaming into '{}': {e}", path.display()))
+/// A failed [`write_atomic`]: what was being done, to which file, and the operating system's
+/// error. The cause is part of the message and not also chained as a `source` (an error chain
+/// printed with `{:#}` would otherwise say it twice).
+#[derive(Debug, thiserror::Error)]
+#[error("{action} '{}': {cause}", path.display())]
+pub struct WriteError {
+    /// What was being done: "creating", "writing", "flushing", "syncing", "renaming into".
+    pub action: &'static str,
+    /// The file concerned (the temporary `NAME.tmp` until the rename).
+    pub path: PathBuf,
+    /// The underlying error.
+    pub cause: std::io::Error,
+}
+
+/// Writes `bytes` to `path` atomically; see [`write_atomic_with`].
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Writes a file atomically, streaming: `fill` writes the content into a buffered writer on
+/// `NAME.tmp` in the same folder, which is then flushed, `sync_all`ed and renamed over `NAME`,
+/// and the folder is synced so that the rename itself is durable (POSIX; where the folder
+/// cannot be opened that last step is skipped, the content being synced already). A crash or
+/// a full disk leaves the previous `NAME` intact; a failed write removes its temporary file.
+/// Two writers must not target the same `NAME` at the same time (they would share
+/// `NAME.tmp`).
+pub fn write_atomic_with<F>(path: &Path, fill: F) -> Result<(), WriteError>
+where
+    F: FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+{
+    let fail = |action: &'static str, path: &Path| {
+        let path = path.to_path_buf();
+        move |cause: std::io::Error| WriteError { action, path, cause }
+    };
+    let Some(name) = path.file_name() else {
+        return Err(fail("naming a temporary file for", path)(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "the path does not name a file",
+        )));
+    };
+    let mut tmp_name = name.to_os_string();
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
+    let result = (|| -> Result<(), WriteError> {
+        let file = std::fs::File::create(&tmp).map_err(fail("creating", &tmp))?;
+        let mut writer = std::io::BufWriter::with_capacity(1 << 16, file);
+        fill(&mut writer).map_err(fail("writing", &tmp))?;
+        let file = writer
+            .into_inner()
+            .map_err(|e| fail("flushing", &tmp)(e.into_error()))?;
+        file.sync_all().map_err(fail("syncing", &tmp))?;
+        drop(file);
+        std::fs::rename(&tmp, path).map_err(fail("renaming into", path))
     })();
-    if result.is_err() {
-        // best effort: creating it may be what failed
-        let _ = std::fs::remove_file(&tmp);
+    match result {
+        Ok(()) => {
+            #[cfg(unix)]
+            {
+                let parent = match path.parent() {
+                    Some(p) if !p.as_os_str().is_empty() => p,
+                    _ => Path::new("."),
+                };
+                if let Ok(dir) = std::fs::File::open(parent) {
+                    let _ = dir.sync_all();
+                }
+            }
+            Ok(())
+        }
+        Err(e) => {
+            // best effort: creating it may be what failed
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
     }
-    result
 }
 
 /// The timeline as Chrome trace-event JSON (opens in Perfetto): pid = rank (0), tid = cell.

@@ -10,6 +10,7 @@
 //! same `f64` (including `-0e0`, `inf`, `-inf` and `NaN`), so a file read back with
 //! [`read_particles_csv`] reproduces the snapshot bit for bit.
 
+use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
@@ -72,37 +73,60 @@ pub fn particle_columns(snap: &Snapshot) -> Vec<String> {
     columns(snap).into_iter().map(|(name, _)| name).collect()
 }
 
+/// A CSV record writer over `w`, the one every table of this crate goes through: `,`
+/// between fields, `\n` after each record, a field quoted only where it holds `,`, `"`, CR or
+/// LF (`QuoteStyle::Necessary`, so numbers and plain names are written as they are). Numbers
+/// are formatted by the callers (here `{:e}`); a record of another width than the first is an
+/// error.
+pub fn record_writer<W: Write>(w: W) -> ::csv::Writer<W> {
+    ::csv::WriterBuilder::new()
+        .has_headers(false)
+        .quote_style(::csv::QuoteStyle::Necessary)
+        .terminator(::csv::Terminator::Any(b'\n'))
+        .from_writer(w)
+}
+
+/// The CSV text of `records` (the header first), through [`record_writer`].
+pub fn csv_text<R, F>(records: impl IntoIterator<Item = R>) -> String
+where
+    R: IntoIterator<Item = F>,
+    F: AsRef<str>,
+{
+    let mut w = record_writer(Vec::new());
+    for record in records {
+        // writing into memory fails only on a record of the wrong width, a caller's bug
+        if let Err(e) = w.write_record(record.into_iter().map(|f| f.as_ref().as_bytes().to_vec())) {
+            panic!("CSV record: {e}");
+        }
+    }
+    let bytes = w
+        .into_inner()
+        .unwrap_or_else(|e| panic!("CSV into memory: {}", e.error()));
+    // every field was a str
+    String::from_utf8(bytes).unwrap_or_else(|e| panic!("CSV text: {e}"))
+}
+
 fn write_table(path: &Path, snap: &Snapshot, order: Option<&[usize]>) -> Result<(), OutputError> {
     snap.validate(path)?;
     let cols = columns(snap);
     write_atomic_with(path, |w| {
-        write_header(w, &cols)?;
+        let mut out = record_writer(w);
+        out.write_record(cols.iter().map(|(name, _)| name.as_bytes()))?;
+        let mut field = String::new();
+        let mut row = |i: usize| -> io::Result<()> {
+            for (_, source) in &cols {
+                field.clear();
+                write!(field, "{:e}", source.value(snap, i)).map_err(io::Error::other)?;
+                out.write_field(&field)?;
+            }
+            Ok(out.write_record(std::iter::empty::<&[u8]>())?)
+        };
         match order {
-            Some(order) => order.iter().try_for_each(|&i| write_row(w, snap, &cols, i)),
-            None => (0..snap.n_particles()).try_for_each(|i| write_row(w, snap, &cols, i)),
+            Some(order) => order.iter().try_for_each(|&i| row(i))?,
+            None => (0..snap.n_particles()).try_for_each(&mut row)?,
         }
+        out.flush()
     })
-}
-
-fn write_header(w: &mut impl Write, cols: &[(String, Source<'_>)]) -> io::Result<()> {
-    for (k, (name, _)) in cols.iter().enumerate() {
-        if k > 0 {
-            w.write_all(b",")?;
-        }
-        w.write_all(name.as_bytes())?;
-    }
-    w.write_all(b"\n")
-}
-
-#[inline]
-fn write_row(w: &mut impl Write, snap: &Snapshot, cols: &[(String, Source<'_>)], i: usize) -> io::Result<()> {
-    for (k, (_, source)) in cols.iter().enumerate() {
-        if k > 0 {
-            w.write_all(b",")?;
-        }
-        write!(w, "{:e}", source.value(snap, i))?;
-    }
-    w.write_all(b"\n")
 }
 
 /// Writes one row per particle, in store order, atomically (see the module docs for the

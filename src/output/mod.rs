@@ -17,11 +17,12 @@
 //!   `src/output/fonts/LICENSE-DejaVu.txt`), so text renders on a machine with no system fonts.
 //!
 //! # Files on disk are never half-written
-//! Every writer goes through [`write_atomic`] (or [`write_atomic_with`]): the bytes go to
+//! Every writer goes through [`write_atomic`] (or [`write_atomic_with`]), thin wrappers of the
+//! runtime's one implementation ([`csph_runtime::output::write_atomic_with`]): the bytes go to
 //! `NAME.tmp` in the same folder, are flushed and `sync_all`ed, and only then renamed over
-//! `NAME`. A crash or a full disk leaves the previous `NAME` intact; a failed write removes its
-//! temporary file. Two writers must not target the same `NAME` at the same time (they would
-//! share `NAME.tmp`); the single writer actor guarantees that.
+//! `NAME`, and the folder is synced. A crash or a full disk leaves the previous `NAME` intact; a
+//! failed write removes its temporary file. Two writers must not target the same `NAME` at the
+//! same time (they would share `NAME.tmp`); the single writer actor guarantees that.
 //!
 //! # Example
 //! ```no_run
@@ -43,8 +44,8 @@ pub mod plot;
 pub mod summary;
 pub mod vtk;
 
-use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufWriter, Write};
+use std::fs::{self, File};
+use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
 /// The scalar fields every snapshot carries, in this order, before any model fields.
@@ -345,20 +346,21 @@ impl OutputError {
     }
 }
 
-/// The temporary sibling `NAME.tmp` that [`write_atomic`] writes before renaming over `NAME`.
-pub fn temp_path(path: &Path) -> Result<PathBuf, OutputError> {
-    let name = path.file_name().ok_or_else(|| OutputError::NoFileName {
-        path: path.to_path_buf(),
-    })?;
-    let mut tmp_name = name.to_os_string();
-    tmp_name.push(".tmp");
-    Ok(path.with_file_name(tmp_name))
+impl From<csph_runtime::output::WriteError> for OutputError {
+    fn from(e: csph_runtime::output::WriteError) -> Self {
+        OutputError::Io {
+            action: e.action,
+            path: e.path,
+            cause: e.cause,
+        }
+    }
 }
 
-/// Writes `bytes` to `path` atomically: `NAME.tmp` in the same folder, flush, `sync_all`,
-/// rename over `NAME`. On any error the temporary file is removed and `NAME` is untouched.
+/// Writes `bytes` to `path` atomically ([`csph_runtime::output::write_atomic`]: `NAME.tmp` in
+/// the same folder, flush, `sync_all`, rename over `NAME`, sync the folder). On any error the
+/// temporary file is removed and `NAME` is untouched.
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<(), OutputError> {
-    write_atomic_with(path, |w| w.write_all(bytes))
+    Ok(csph_runtime::output::write_atomic(path.as_ref(), bytes)?)
 }
 
 /// Like [`write_atomic`], but streams: `fill` writes the content into a buffered writer, so a
@@ -367,53 +369,7 @@ pub fn write_atomic_with<F>(path: impl AsRef<Path>, fill: F) -> Result<(), Outpu
 where
     F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 {
-    let path = path.as_ref();
-    let tmp = temp_path(path)?;
-    let result = write_then_rename(path, &tmp, fill);
-    if result.is_err() {
-        // Best effort: the temporary file may not exist if creating it is what failed.
-        let _ = fs::remove_file(&tmp);
-    }
-    result
-}
-
-fn write_then_rename<F>(path: &Path, tmp: &Path, fill: F) -> Result<(), OutputError>
-where
-    F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
-{
-    let file = OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .open(tmp)
-        .map_err(|e| OutputError::io("creating", tmp, e))?;
-    let mut writer = BufWriter::with_capacity(1 << 16, file);
-    fill(&mut writer).map_err(|e| OutputError::io("writing", tmp, e))?;
-    let file = writer
-        .into_inner()
-        .map_err(|e| OutputError::io("flushing", tmp, e.into_error()))?;
-    file.sync_all().map_err(|e| OutputError::io("syncing", tmp, e))?;
-    drop(file);
-    fs::rename(tmp, path).map_err(|e| OutputError::io("renaming into", path, e))?;
-    sync_parent(path);
-    Ok(())
-}
-
-/// Makes the rename itself durable by syncing the folder entry (POSIX only; elsewhere, and if
-/// the folder cannot be opened, this is skipped: the file content is already synced).
-fn sync_parent(path: &Path) {
-    #[cfg(unix)]
-    {
-        let parent = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        if let Ok(dir) = File::open(parent) {
-            let _ = dir.sync_all();
-        }
-    }
-    #[cfg(not(unix))]
-    let _ = path;
+    Ok(csph_runtime::output::write_atomic_with(path.as_ref(), fill)?)
 }
 
 /// An output folder that exists and is writable.
@@ -667,6 +623,7 @@ pub(crate) fn test_snapshot(dim: usize, n: usize) -> Snapshot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
 
     fn snapshot(dim: usize, n: usize, damage: bool) -> Snapshot {
         let x: Vec<[f64; 3]> = (0..n)

@@ -16,6 +16,9 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Component, Path, PathBuf};
 
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64_STANDARD;
+
 use super::{OutputError, Snapshot, write_atomic, write_atomic_with};
 
 /// How tensors appear in the `.vtu` point data.
@@ -79,14 +82,14 @@ fn write_vtu_body(w: &mut impl Write, snap: &Snapshot, options: &VtuOptions) -> 
 
     writeln!(w, "      <Cells>")?;
     binary_array(w, "Int64", "connectivity", 1, 8 * n, |b| {
-        (0..n as i64).try_for_each(|i| b.push(&i.to_le_bytes()))
+        (0..n as i64).try_for_each(|i| b.write_all(&i.to_le_bytes()))
     })?;
     binary_array(w, "Int64", "offsets", 1, 8 * n, |b| {
-        (1..=n as i64).try_for_each(|i| b.push(&i.to_le_bytes()))
+        (1..=n as i64).try_for_each(|i| b.write_all(&i.to_le_bytes()))
     })?;
     const VTK_VERTEX: u8 = 1;
     binary_array(w, "UInt8", "types", 1, n, |b| {
-        (0..n).try_for_each(|_| b.push(&[VTK_VERTEX]))
+        (0..n).try_for_each(|_| b.write_all(&[VTK_VERTEX]))
     })?;
     writeln!(w, "      </Cells>")?;
 
@@ -127,12 +130,16 @@ fn f64_array(
     values: impl Iterator<Item = f64>,
 ) -> io::Result<()> {
     binary_array(w, "Float64", name, components, 8 * components * n, |b| {
-        values.into_iter().try_for_each(|v| b.push(&v.to_le_bytes()))
+        values.into_iter().try_for_each(|v| b.write_all(&v.to_le_bytes()))
     })
 }
 
-/// One inline binary `DataArray`: the `UInt64` byte count, then the bytes `fill` pushes, as one
-/// base64 stream. `n_bytes` must equal what `fill` pushes.
+/// The streaming base64 encoder of the binary arrays: RFC 4648 standard alphabet with `=`
+/// padding; bytes written in any split give the same text as one call.
+type Base64Writer<'w, W> = base64::write::EncoderWriter<'static, base64::engine::GeneralPurpose, &'w mut W>;
+
+/// One inline binary `DataArray`: the `UInt64` byte count, then the bytes `fill` writes, as one
+/// base64 stream. `n_bytes` must equal what `fill` writes.
 fn binary_array<W: Write>(
     w: &mut W,
     vtk_type: &str,
@@ -146,154 +153,24 @@ fn binary_array<W: Write>(
         "        <DataArray type=\"{vtk_type}\" Name=\"{name}\" NumberOfComponents=\"{components}\" \
          format=\"binary\">"
     )?;
-    let mut b64 = Base64Writer::new(w);
-    b64.push(&(n_bytes as u64).to_le_bytes())?;
+    let mut b64 = base64::write::EncoderWriter::new(&mut *w, &BASE64_STANDARD);
+    b64.write_all(&(n_bytes as u64).to_le_bytes())?;
     fill(&mut b64)?;
-    let w = b64.finish()?;
+    b64.finish()?;
+    drop(b64);
     w.write_all(b"</DataArray>\n")
-}
-
-const BASE64_ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-
-/// Encodes up to three bytes as four base64 characters (RFC 4648 section 4, `=` padding).
-#[inline]
-fn encode_group(group: &[u8], out: &mut [u8; 4]) {
-    let b = [
-        group[0],
-        group.get(1).copied().unwrap_or(0),
-        group.get(2).copied().unwrap_or(0),
-    ];
-    let triple = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
-    for (k, slot) in out.iter_mut().enumerate() {
-        *slot = BASE64_ALPHABET[((triple >> (18 - 6 * k)) & 0x3f) as usize];
-    }
-    if group.len() < 3 {
-        out[3] = b'=';
-    }
-    if group.len() < 2 {
-        out[2] = b'=';
-    }
-}
-
-/// Streaming base64 encoder: bytes pushed in any split give the same text as one call.
-struct Base64Writer<'w, W: Write> {
-    inner: &'w mut W,
-    carry: [u8; 3],
-    carry_len: usize,
-    buf: [u8; 4096],
-    buf_len: usize,
-}
-
-impl<'w, W: Write> Base64Writer<'w, W> {
-    fn new(inner: &'w mut W) -> Self {
-        Base64Writer {
-            inner,
-            carry: [0; 3],
-            carry_len: 0,
-            buf: [0; 4096],
-            buf_len: 0,
-        }
-    }
-
-    #[inline]
-    fn emit(&mut self, group: &[u8]) -> io::Result<()> {
-        if self.buf_len + 4 > self.buf.len() {
-            self.inner.write_all(&self.buf[..self.buf_len])?;
-            self.buf_len = 0;
-        }
-        let mut quad = [0u8; 4];
-        encode_group(group, &mut quad);
-        self.buf[self.buf_len..self.buf_len + 4].copy_from_slice(&quad);
-        self.buf_len += 4;
-        Ok(())
-    }
-
-    #[inline]
-    fn push(&mut self, mut bytes: &[u8]) -> io::Result<()> {
-        if self.carry_len > 0 {
-            let take = (3 - self.carry_len).min(bytes.len());
-            self.carry[self.carry_len..self.carry_len + take].copy_from_slice(&bytes[..take]);
-            self.carry_len += take;
-            bytes = &bytes[take..];
-            if self.carry_len < 3 {
-                return Ok(());
-            }
-            let group = self.carry;
-            self.emit(&group)?;
-            self.carry_len = 0;
-        }
-        let mut chunks = bytes.chunks_exact(3);
-        for group in &mut chunks {
-            self.emit(group)?;
-        }
-        let rest = chunks.remainder();
-        self.carry[..rest.len()].copy_from_slice(rest);
-        self.carry_len = rest.len();
-        Ok(())
-    }
-
-    fn finish(mut self) -> io::Result<&'w mut W> {
-        if self.carry_len > 0 {
-            let group = self.carry;
-            let len = self.carry_len;
-            self.emit(&group[..len])?;
-        }
-        self.inner.write_all(&self.buf[..self.buf_len])?;
-        Ok(self.inner)
-    }
 }
 
 /// Base64 (RFC 4648, standard alphabet, `=` padding) of `bytes`.
 pub fn base64_encode(bytes: &[u8]) -> String {
-    let mut out = Vec::with_capacity(bytes.len().div_ceil(3) * 4);
-    let mut enc = Base64Writer::new(&mut out);
-    // Writing into a Vec cannot fail.
-    let _ = enc.push(bytes).and_then(|_| enc.finish().map(|_| ()));
-    // The alphabet is ASCII, so this is valid UTF-8.
-    String::from_utf8_lossy(&out).into_owned()
+    BASE64_STANDARD.encode(bytes)
 }
 
-/// Decodes base64 text (standard alphabet; `=` padding may end any 4-character group;
-/// whitespace is ignored). For tests and tools that read `.vtu` arrays back.
+/// Decodes base64 text (standard alphabet, `=` padding; whitespace is ignored). For tests and
+/// tools that read `.vtu` arrays back.
 pub fn base64_decode(text: &str) -> Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity(text.len() / 4 * 3);
-    let mut quad = [0u8; 4];
-    let mut len = 0;
-    for (pos, c) in text.bytes().enumerate() {
-        if c.is_ascii_whitespace() {
-            continue;
-        }
-        let value = match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            b'=' => 64,
-            _ => return Err(format!("byte {pos}: '{}' is not base64", c as char)),
-        };
-        quad[len] = value;
-        len += 1;
-        if len == 4 {
-            let pad = quad.iter().rev().take_while(|&&q| q == 64).count();
-            if pad > 2 || quad[..4 - pad].contains(&64) {
-                return Err(format!("byte {pos}: misplaced '=' padding"));
-            }
-            let triple = quad[..4 - pad]
-                .iter()
-                .enumerate()
-                .fold(0u32, |acc, (k, &q)| acc | (u32::from(q) << (18 - 6 * k)));
-            let bytes = triple.to_be_bytes();
-            out.extend_from_slice(&bytes[1..4 - pad]);
-            len = 0;
-        }
-    }
-    if len != 0 {
-        return Err(format!(
-            "the text ends in the middle of a 4-character group ({len} left over)"
-        ));
-    }
-    Ok(out)
+    let compact: Vec<u8> = text.bytes().filter(|c| !c.is_ascii_whitespace()).collect();
+    BASE64_STANDARD.decode(compact).map_err(|e| format!("not base64: {e}"))
 }
 
 /// A `.pvd` collection: the list of `(time, .vtu file)` entries of one time series, rewritten
@@ -520,11 +397,12 @@ mod tests {
         let data: Vec<u8> = (0..=255u8).cycle().take(10_007).collect();
         let whole = base64_encode(&data);
         let mut out = Vec::new();
-        let mut enc = Base64Writer::new(&mut out);
+        let mut enc: Base64Writer<'_, Vec<u8>> = base64::write::EncoderWriter::new(&mut out, &BASE64_STANDARD);
         for piece in data.chunks(5).flat_map(|c| c.chunks(c.len().div_ceil(2))) {
-            enc.push(piece).expect("vec write");
+            enc.write_all(piece).expect("vec write");
         }
         enc.finish().expect("vec write");
+        drop(enc);
         assert_eq!(String::from_utf8(out).expect("ascii"), whole);
     }
 
