@@ -20,10 +20,11 @@
 //! Wall times are those of the stepping loop ([`crate::output::summary::Summary::wall_s`]):
 //! scene loading, particle set-up and the initial state are not counted.
 
+use crate::driver::{RunOptions, count_particles, method_choice};
 use crate::output::csv::csv_text;
 use crate::output::plot::{PlotSpec, Series, SeriesStyle, line_plot};
 use crate::output::{OutputDir, write_atomic};
-use crate::run::{RunOptions, count_particles, method_choice, run_loaded};
+use crate::run::run_loaded;
 use crate::scene::load_scene;
 use anyhow::{Context, Result};
 use std::fmt::Write as _;

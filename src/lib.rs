@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod driver;
 pub mod models;
 pub mod output;
 pub mod parallel;

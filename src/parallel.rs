@@ -15,18 +15,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::scene::schema::ProbeKind;
 use anyhow::{Context, Result, anyhow, bail};
 use csph_physics::Vector;
-use csph_physics::boundary::{Domain, Wall};
 use csph_physics::cell_stepper::BoxedStepper;
 use csph_physics::diagnostics::Drift;
-use csph_physics::eos::{Eos, EosModel};
 use csph_physics::error::PhysicsError;
 use csph_physics::kernel::Kernel;
 use csph_physics::scheme::PairScheme;
-use csph_physics::solid::SolidTable;
-use csph_physics::stepper::{Stepper, StepperConfig};
 use csph_physics::store::Particles;
 use csph_runtime::emulate::{Emulation, EmulationReport};
 use csph_runtime::message::TraceEvent;
@@ -35,12 +30,15 @@ use csph_runtime::{
     Checkpoint, DecompositionConfig, Distribution, LoadRow, MergedFrame, OutputSink, RunSpec, Start, StepStat,
 };
 
-use crate::models::{MethodChoice, ModelVisitor, dispatch};
-use crate::output::summary::Summary;
-use crate::output::{self, OutputDir, Snapshot};
-use crate::run::{Prepared, RunOptions, RunOutcome, method_choice, prepare, resolve_materials};
+use crate::driver::snapshot::pad;
+use crate::driver::{
+    Prepared, RunEnd, RunOptions, RunOutcome, Setup, StepperModels, dispatch_scene, finish, open_outputs,
+    snapshot_of_frame,
+};
+use crate::models::ModelVisitor;
+use crate::output::{self, OutputDir};
+use crate::scene::schema::ProbeKind;
 use crate::scene::{self, LoadedScene};
-use crate::validate;
 
 /// How to run in parallel.
 #[derive(Clone, Debug, Default)]
@@ -93,15 +91,10 @@ pub fn run_parallel_loaded(loaded: &LoadedScene, opts: &ParallelOptions) -> Resu
 /// Runs a loaded scene as this process's part of the job: the outcome on the rank with the
 /// coordinator (the only one that writes outputs), `None` on the other MPI ranks.
 pub fn run_parallel_on_rank(loaded: &LoadedScene, opts: &ParallelOptions) -> Result<Option<ParallelOutcome>> {
+    let setup = Setup::new(loaded)?;
     let root = Distribution::from_environment().rank() == 0;
-    let out = if opts.run.no_output || !root {
-        None
-    } else {
-        let dir = OutputDir::create(&opts.run.out)?;
-        output::write_atomic(dir.path("used.toml"), loaded.used_toml.as_bytes())?;
-        Some(dir)
-    };
-    start(loaded, opts, out, None, scene_hash(&loaded.used_toml))
+    let out = open_outputs(loaded, &opts.run, root)?;
+    start(&setup, opts, out, None, scene_hash(&loaded.used_toml))
 }
 
 /// The fingerprint (FNV-1a, 64 bits) of a run's `used.toml` text: every checkpoint stores it,
@@ -132,7 +125,7 @@ pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Re
         bail!("{}: no checkpoint (run with --checkpoint-every N first)", ck.display());
     }
     let hash = scene_hash(&text);
-    let (version, stored) = Checkpoint::<1>::header(&ck).map_err(|e| anyhow!(e))?;
+    let (version, stored) = Checkpoint::<1>::header(&ck).map_err(checkpoint_error)?;
     if version != csph_runtime::PROTOCOL_VERSION {
         bail!(
             "{}: checkpoint version {version} (this build reads {})",
@@ -172,98 +165,60 @@ pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Re
     } else {
         Some(OutputDir::create(dir)?)
     };
-    start(&loaded, &opts, out, Some((ck, threads)), hash)
+    let setup = Setup::new(&loaded)?;
+    start(&setup, &opts, out, Some((ck, threads)), hash)
 }
 
 type ResumeFrom = Option<(PathBuf, Option<usize>)>;
 
 fn start(
-    loaded: &LoadedScene,
+    setup: &Setup<'_>,
     opts: &ParallelOptions,
     out: Option<OutputDir>,
     resume: ResumeFrom,
     scene_hash: u64,
 ) -> Result<Option<ParallelOutcome>> {
-    let scene = &loaded.scene;
-    let eos = resolve_materials(loaded)?;
-    let choice = method_choice(scene);
     let ctx = Ctx {
-        loaded,
+        setup,
         opts,
-        eos,
         out,
-        choice,
         resume,
         scene_hash,
     };
-    match scene.dimension {
-        1 => ctx.dim::<1>(),
-        2 => ctx.dim::<2>(),
-        3 => ctx.dim::<3>(),
-        d => bail!("{}: dimension {d} is not 1, 2 or 3", loaded.path.display()),
-    }
+    dispatch_scene(setup, ctx)
 }
 
+/// The parallel run of one model set.
 struct Ctx<'a> {
-    loaded: &'a LoadedScene,
+    setup: &'a Setup<'a>,
     opts: &'a ParallelOptions,
-    eos: Vec<EosModel>,
     out: Option<OutputDir>,
-    choice: MethodChoice,
     resume: ResumeFrom,
     /// [`scene_hash`] of the run's `used.toml`.
     scene_hash: u64,
 }
 
-impl Ctx<'_> {
-    fn dim<const D: usize>(self) -> Result<Option<ParallelOutcome>> {
-        let choice = self.choice;
-        dispatch::<D, _>(&choice, Visit::<D> { ctx: self }).ok_or_else(|| anyhow!("unsupported method {choice:?}"))?
-    }
-}
-
-struct Visit<'a, const D: usize> {
-    ctx: Ctx<'a>,
-}
-
-impl<const D: usize> ModelVisitor<D> for Visit<'_, D> {
+impl<const D: usize> ModelVisitor<D> for Ctx<'_> {
     type Output = Result<Option<ParallelOutcome>>;
     fn visit<K: Kernel, S: PairScheme<D>>(self, kernel: K, scheme: S) -> Result<Option<ParallelOutcome>> {
-        simulate::<D, K, S>(self.ctx, kernel, scheme)
+        // only the stepper is built for the model set: the rest of the driver, like the
+        // runtime, is compiled once per dimension
+        let make = move |m: &StepperModels<D>| -> std::result::Result<BoxedStepper<D>, PhysicsError> {
+            Ok(Box::new(m.build(kernel, scheme)?))
+        };
+        simulate_boxed::<D>(self, S::NEEDS_GRADIENTS, &make)
     }
 }
 
-fn pad<const D: usize>(v: &Vector<D>) -> [f64; 3] {
-    let mut a = [0.0; 3];
-    a[..D].copy_from_slice(v.as_slice());
-    a
+/// The one place where the runtime's errors become this driver's: a run's error is prefixed
+/// with the scene's file.
+fn runtime_error(origin: &str, e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow!("{origin}: {e}")
 }
 
-/// The snapshot of a merged frame (already ordered by id).
-pub fn snapshot_of_frame<const D: usize>(f: &MergedFrame<D>) -> Snapshot {
-    let p = &f.particles;
-    let mut snap = Snapshot {
-        dim: D,
-        time: f.time,
-        step: f.step,
-        x: p.x.iter().map(pad).collect(),
-        v: p.v.iter().map(pad).collect(),
-        scalars: vec![
-            ("rho".into(), p.rho.clone()),
-            ("p".into(), p.p.clone()),
-            ("e".into(), p.e.clone()),
-            ("m".into(), p.m.clone()),
-            ("h".into(), p.h.clone()),
-            ("material".into(), p.material.iter().map(|&m| m as f64).collect()),
-            ("cell".into(), f.cell.iter().map(|&c| c as f64).collect()),
-        ],
-        tensors: vec![],
-    };
-    if let Some(sf) = p.solid.as_ref() {
-        let order: Vec<usize> = (0..p.len()).collect();
-        crate::run::add_solid_fields(&mut snap, &order, &p.p, sf);
-    }
-    snap
+/// A checkpoint's error (it names its file already).
+fn checkpoint_error(e: String) -> anyhow::Error {
+    anyhow!(e)
 }
 
 /// Writes snapshots (VTU + PVD, 1D profiles) and, at the end (or at a failure), the probe
@@ -331,65 +286,21 @@ fn snapshot_index(file: &str) -> Option<usize> {
     file.strip_prefix("snap_")?.strip_suffix(".vtu")?.parse().ok()
 }
 
-/// The walls of a scene, scaled with the initial state's largest signal speed (as in the
-/// single-cell driver).
-fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
-    ctx: Ctx<'_>,
-    kernel: K,
-    scheme: S,
-) -> Result<Option<ParallelOutcome>> {
-    // only the stepper is built for the model set: the rest of the driver, like the runtime,
-    // is compiled once per dimension
-    let make = move |m: &CellModels<'_, D>| -> std::result::Result<BoxedStepper<D>, PhysicsError> {
-        let st = Stepper::<D, K, S>::new(kernel, scheme, *m.config, m.eos.to_vec(), *m.domain, m.walls.to_vec())?
-            .with_solids(m.solids.clone())?
-            .with_artificial_stress(m.art_eps, m.art_dp)?
-            .with_hourglass_stiffness(m.hourglass)?
-            .with_stretch_h(m.stretch_h_cap, m.stretch_anisotropic)?;
-        Ok(Box::new(st))
-    };
-    simulate_boxed::<D>(ctx, S::NEEDS_GRADIENTS, &make)
-}
-
-/// What a cell's stepper is built from.
-struct CellModels<'a, const D: usize> {
-    config: &'a StepperConfig,
-    eos: &'a [EosModel],
-    domain: &'a Domain<D>,
-    walls: &'a [Wall],
-    solids: &'a SolidTable,
-    art_eps: f64,
-    art_dp: f64,
-    hourglass: f64,
-    stretch_h_cap: f64,
-    stretch_anisotropic: bool,
-}
-
 /// A cell stepper factory for the scene's model set.
 type MakeStepper<'a, const D: usize> =
-    dyn Fn(&CellModels<'_, D>) -> std::result::Result<BoxedStepper<D>, PhysicsError> + 'a;
+    dyn Fn(&StepperModels<D>) -> std::result::Result<BoxedStepper<D>, PhysicsError> + 'a;
 
 fn simulate_boxed<const D: usize>(
     ctx: Ctx<'_>,
     grads: bool,
     make: &MakeStepper<'_, D>,
 ) -> Result<Option<ParallelOutcome>> {
-    let scene = &ctx.loaded.scene;
-    let origin = ctx.loaded.path.display().to_string();
-    let eos = ctx.eos.clone();
-    let energy_of = |k: usize, rho: f64, p: f64| eos[k].energy(rho, p).map_err(|e| e.to_string());
-    let init = scene::setup::build_particles(scene, &energy_of)?;
-    let Prepared {
-        mut parts,
-        domain,
-        config,
-        walls,
-        solids,
-    } = prepare::<D>(ctx.loaded, &init, &ctx.eos, grads)?;
-    let hourglass = scene.method.hourglass_stiffness;
-    let stretch_h_cap = scene.method.stretch_h_cap;
-    let stretch_anisotropic = scene.method.stretch_kernel == crate::scene::schema::StretchKernel::Anisotropic;
-    let h0 = if stretch_anisotropic {
+    let setup = ctx.setup;
+    let scene = &setup.loaded.scene;
+    let origin = &setup.origin;
+    let Prepared { mut parts, models } = setup.prepare::<D>(grads)?;
+    let (hourglass, stretch_h_cap) = (models.hourglass_stiffness, models.stretch_h_cap);
+    let h0 = if models.stretch_anisotropic {
         parts.h.clone()
     } else {
         Vec::new()
@@ -402,7 +313,7 @@ fn simulate_boxed<const D: usize>(
         // driver's initialise does
         sf.enable_reference(&parts.x);
         if stretch_h_cap > 1.0 {
-            sf.enable_stretch(stretch_anisotropic, &h0);
+            sf.enable_stretch(models.stretch_anisotropic, &h0);
         }
     }
     let n_particles = parts.len();
@@ -413,7 +324,7 @@ fn simulate_boxed<const D: usize>(
     let mut snapshots_before = 0;
     let (start, decomposition) = match &ctx.resume {
         Some((path, threads)) => {
-            let ck = Checkpoint::<D>::read(path).map_err(|e| anyhow!(e))?;
+            let ck = Checkpoint::<D>::read(path).map_err(checkpoint_error)?;
             let mut cfg = ck.config.clone();
             if let Some(t) = threads {
                 cfg.threads = *t;
@@ -425,7 +336,7 @@ fn simulate_boxed<const D: usize>(
     };
     let spec = RunSpec {
         config: decomposition.clone(),
-        domain,
+        domain: models.domain,
         t_end: scene.t_end,
         snapshot_every: scene.output.snapshot_every,
         halo_delay: ctx.opts.halo_delay,
@@ -452,7 +363,6 @@ fn simulate_boxed<const D: usize>(
         }),
         None => Box::new(csph_runtime::NoOutput),
     };
-    let (art_eps, art_dp) = (scene.method.artificial_stress, scene.lattice.spacing);
     tracing::info!(scene = %origin, particles = n_particles, cells = decomposition.cells, threads = decomposition.threads, "parallel run starts");
     let distribution = match &ctx.opts.emulate {
         Some(e) => {
@@ -463,176 +373,82 @@ fn simulate_boxed<const D: usize>(
         }
         None => Distribution::from_environment(),
     };
-    let fingerprint = ctx.scene_hash;
-    let models = CellModels {
-        config: &config,
-        eos: &ctx.eos,
-        domain: &domain,
-        walls: &walls,
-        solids: &solids,
-        art_eps,
-        art_dp,
-        hourglass,
-        stretch_h_cap,
-        stretch_anisotropic,
-    };
-    let res =
-        csph_runtime::run_distributed_boxed(&spec, start, &|| make(&models), grads, sink, &distribution, fingerprint)
-            .map_err(|e| anyhow!("{origin}: {e}"))?;
+    let res = csph_runtime::run_distributed_boxed(
+        &spec,
+        start,
+        &|| make(&models),
+        grads,
+        sink,
+        &distribution,
+        ctx.scene_hash,
+    )
+    .map_err(|e| runtime_error(origin, e))?;
     let Some(res) = res else {
         tracing::info!(rank = distribution.rank(), "this rank's cells finished");
         return Ok(None);
     };
 
-    let snap = snapshot_of_frame(&res.final_state);
-    // a comparison that fails is reported after the outputs and the summary are written
-    let (validation, validation_error) = match scene.exact.as_ref().map(|ex| validate::compare(ex, &snap)) {
-        Some(Ok(v)) => (Some(v), None),
-        Some(Err(e)) => (None, Some(e)),
-        None => (None, None),
-    };
-    let drift = match (&res.start_totals, &res.end_totals) {
-        (Some(a), Some(b)) => Drift::between(a, b),
-        _ => Drift::default(),
-    };
-    let steps = res.steps;
-    let n = n_particles as f64;
-    let mut summary = Summary {
-        n_particles,
-        steps,
-        wall_s: res.wall_s,
-        particle_steps_per_s: n * steps as f64 / res.wall_s.max(1e-12),
-        t_end: res.time,
-        mass_drift: drift.mass,
-        momentum_drift: drift.momentum,
-        energy_drift: drift.energy,
-        scene: scene.title.clone().unwrap_or_else(|| origin.clone()),
-        method: ctx.choice.label(),
-        dim: D,
-        threads: decomposition.threads,
-        version: env!("CARGO_PKG_VERSION").to_string(),
-        extra: Default::default(),
-    };
     let compute: f64 = res.step_stats.iter().map(|s| s.compute_sum_s).sum();
-    summary.extra.insert("cells".into(), decomposition.cells.into());
-    summary
-        .extra
-        .insert("decomposition".into(), serde_json::to_value(&decomposition)?);
-    summary.extra.insert("rebuilds".into(), res.rebuilds.into());
-    summary.extra.insert("redos".into(), res.redos.into());
-    summary.extra.insert("band_rounds".into(), res.band_rounds.into());
-    summary.extra.insert("late_rebuilds".into(), res.late_rebuilds.into());
-    // particle-steps where the compatible energy update was held at its floor (all cells)
-    let floored = res.end_totals.as_ref().map_or(0, |t| t.energy_floored);
-    summary.extra.insert("energy_floored".into(), floored.into());
-    if floored > 0 {
-        tracing::warn!(
-            particle_steps = floored,
-            "the compatible energy update was held at its floor (a step's kinetic-energy error \
-             exceeded a particle's internal energy): energy is conserved only to the drift"
-        );
-    }
-    summary.extra.insert(
+    let mut extra = serde_json::Map::new();
+    extra.insert("cells".into(), decomposition.cells.into());
+    extra.insert("decomposition".into(), serde_json::to_value(&decomposition)?);
+    extra.insert("rebuilds".into(), res.rebuilds.into());
+    extra.insert("redos".into(), res.redos.into());
+    extra.insert("band_rounds".into(), res.band_rounds.into());
+    extra.insert("late_rebuilds".into(), res.late_rebuilds.into());
+    extra.insert(
         "compute_utilisation".into(),
         (compute / (res.wall_s * decomposition.threads as f64).max(1e-12)).into(),
     );
-    summary
-        .extra
-        .insert("probe_delay_median_s".into(), res.probe_delay.median_s.into());
-    summary
-        .extra
-        .insert("probe_delay_p99_s".into(), res.probe_delay.p99_s.into());
-    summary
-        .extra
-        .insert("command_latency_median_s".into(), res.command_latency.median_s.into());
-    if let Some(v) = &validation {
-        summary.extra.insert("validation".into(), serde_json::to_value(v)?);
-    }
-    if let Some(e) = &validation_error {
-        summary.extra.insert("validation_error".into(), format!("{e:#}").into());
-    }
+    extra.insert("probe_delay_median_s".into(), res.probe_delay.median_s.into());
+    extra.insert("probe_delay_p99_s".into(), res.probe_delay.p99_s.into());
+    extra.insert("command_latency_median_s".into(), res.command_latency.median_s.into());
     let ranks = res.rank_of.iter().copied().max().map(|r| r + 1).unwrap_or(1);
-    summary.extra.insert("ranks".into(), ranks.into());
+    extra.insert("ranks".into(), ranks.into());
     if let Some(em) = &res.emulation {
-        summary.extra.insert("emulation".into(), emulation_summary(em));
+        extra.insert("emulation".into(), emulation_summary(em));
     }
-    if let Some(dir) = &ctx.out {
-        // the summary first: no later output can lose it
-        summary.write_json(dir.path("summary.json"))?;
-        if scene.output.final_csv {
-            output::csv::write_particles_csv(dir.path("final.csv"), &snap)?;
-        }
-        if D == 1 && scene.output.profiles {
-            output::csv::write_profile_csv(dir.path("profile_final.csv"), &snap)?;
-        }
-        output::write_atomic(
-            dir.path("trace.json"),
-            csph_runtime::output::trace_json(&res.traces).as_bytes(),
-        )?;
-        output::write_atomic(
-            dir.path("load.csv"),
-            csph_runtime::output::load_csv(&res.load_rows).as_bytes(),
-        )?;
-        output::write_atomic(
-            dir.path("work.csv"),
-            csph_runtime::output::work_csv(&res.load_rows).as_bytes(),
-        )?;
-        let mut steps_csv = String::from(
-            "step,wall_s,compute_sum_s,compute_max_s,wait_sum_s,exchange_sum_s,rebuild,command_latency_max_s,late\n",
-        );
-        for s in &res.step_stats {
-            steps_csv.push_str(&format!(
-                "{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}\n",
-                s.step,
-                s.wall_s,
-                s.compute_sum_s,
-                s.compute_max_s,
-                s.wait_sum_s,
-                s.exchange_sum_s,
-                s.rebuild as u8,
-                s.command_latency_max_s,
-                s.late as u8
-            ));
-        }
-        output::write_atomic(dir.path("steps.csv"), steps_csv.as_bytes())?;
-        if let Some(em) = &res.emulation {
-            output::write_atomic(dir.path("ranks.csv"), em.ranks_csv().as_bytes())?;
-            let mut js = emulation_summary(em);
-            js["rank_of"] = serde_json::to_value(&em.rank_of)?;
-            js["moves"] = serde_json::to_value(em.moves)?;
-            js["moved_bytes"] = serde_json::to_value(em.moved_bytes)?;
-            output::write_atomic(
-                dir.path("emulation.json"),
-                serde_json::to_string_pretty(&js)?.as_bytes(),
-            )?;
-        }
-        // pictures last, and optional
-        output::optional_output("damage.png", output::write_damage_map(dir.root(), &snap));
-        if D == 2 {
-            let xs: Vec<f64> = snap.x.iter().map(|x| x[0]).collect();
-            let ys: Vec<f64> = snap.x.iter().map(|x| x[1]).collect();
-            let cells: Vec<f64> = res.final_state.cell.iter().map(|&c| c as f64).collect();
-            let title = format!("{} cells ({:?})", decomposition.cells, decomposition.mode);
-            output::optional_output(
-                "decomposition.png",
-                output::plot::scatter_2d(
-                    dir.path("decomposition.png"),
-                    &title,
-                    &xs,
-                    &ys,
-                    &cells,
-                    output::plot::ColourMode::Categorical,
-                ),
-            );
-        }
-    }
-    if let Some(e) = validation_error {
-        return Err(e.context(format!(
-            "{origin}: run finished, but comparing it with [exact] failed (the outputs are kept)"
-        )));
-    }
-    crate::run::check_energy_drift(&origin, drift.energy, scene.output.max_energy_drift, steps)?;
-    tracing::info!(steps, wall_s = res.wall_s, "parallel run finished");
+    let end = RunEnd {
+        dim: D,
+        snapshot: snapshot_of_frame(&res.final_state),
+        n_particles,
+        steps: res.steps,
+        wall_s: res.wall_s,
+        time: res.time,
+        drift: match (&res.start_totals, &res.end_totals) {
+            (Some(a), Some(b)) => Drift::between(a, b),
+            _ => Drift::default(),
+        },
+        threads: decomposition.threads,
+        // particle-steps where the compatible energy update was held at its floor (all cells)
+        energy_floored: res.end_totals.as_ref().map_or(0, |t| t.energy_floored),
+        extra,
+    };
+    let outcome = finish(
+        setup,
+        ctx.out.as_ref(),
+        end,
+        |dir, _| write_runtime_outputs(dir, &res),
+        |dir, snap| {
+            if D == 2 {
+                let xs: Vec<f64> = snap.x.iter().map(|x| x[0]).collect();
+                let ys: Vec<f64> = snap.x.iter().map(|x| x[1]).collect();
+                let cells: Vec<f64> = res.final_state.cell.iter().map(|&c| c as f64).collect();
+                let title = format!("{} cells ({:?})", decomposition.cells, decomposition.mode);
+                output::optional_output(
+                    "decomposition.png",
+                    output::plot::scatter_2d(
+                        dir.path("decomposition.png"),
+                        &title,
+                        &xs,
+                        &ys,
+                        &cells,
+                        output::plot::ColourMode::Categorical,
+                    ),
+                );
+            }
+        },
+    )?;
     Ok(Some(ParallelOutcome {
         rank_of: res.rank_of.clone(),
         emulation: res.emulation.clone(),
@@ -643,12 +459,68 @@ fn simulate_boxed<const D: usize>(
         command_latency: res.command_latency,
         traces: res.traces,
         generators: res.generators.iter().map(pad).collect(),
-        outcome: RunOutcome {
-            summary,
-            snapshot: snap,
-            validation,
-        },
+        outcome,
     }))
+}
+
+/// The runtime's own outputs: `trace.json`, `load.csv`, `work.csv`, `steps.csv` and, on
+/// emulated ranks, `ranks.csv` and `emulation.json`.
+fn write_runtime_outputs<const D: usize>(dir: &OutputDir, res: &csph_runtime::RunResult<D>) -> Result<()> {
+    output::write_atomic(
+        dir.path("trace.json"),
+        csph_runtime::output::trace_json(&res.traces).as_bytes(),
+    )?;
+    output::write_atomic(
+        dir.path("load.csv"),
+        csph_runtime::output::load_csv(&res.load_rows).as_bytes(),
+    )?;
+    output::write_atomic(
+        dir.path("work.csv"),
+        csph_runtime::output::work_csv(&res.load_rows).as_bytes(),
+    )?;
+    output::write_atomic(dir.path("steps.csv"), steps_csv(&res.step_stats).as_bytes())?;
+    if let Some(em) = &res.emulation {
+        output::write_atomic(dir.path("ranks.csv"), em.ranks_csv().as_bytes())?;
+        let mut js = emulation_summary(em);
+        js["rank_of"] = serde_json::to_value(&em.rank_of)?;
+        js["moves"] = serde_json::to_value(em.moves)?;
+        js["moved_bytes"] = serde_json::to_value(em.moved_bytes)?;
+        output::write_atomic(
+            dir.path("emulation.json"),
+            serde_json::to_string_pretty(&js)?.as_bytes(),
+        )?;
+    }
+    Ok(())
+}
+
+/// `steps.csv`: the per-step timings.
+fn steps_csv(stats: &[StepStat]) -> String {
+    let header = [
+        "step",
+        "wall_s",
+        "compute_sum_s",
+        "compute_max_s",
+        "wait_sum_s",
+        "exchange_sum_s",
+        "rebuild",
+        "command_latency_max_s",
+        "late",
+    ]
+    .map(String::from);
+    let rows = stats.iter().map(|s| {
+        [
+            s.step.to_string(),
+            format!("{:e}", s.wall_s),
+            format!("{:e}", s.compute_sum_s),
+            format!("{:e}", s.compute_max_s),
+            format!("{:e}", s.wait_sum_s),
+            format!("{:e}", s.exchange_sum_s),
+            (s.rebuild as u8).to_string(),
+            format!("{:e}", s.command_latency_max_s),
+            (s.late as u8).to_string(),
+        ]
+    });
+    output::csv::csv_text(std::iter::once(header).chain(rows))
 }
 
 /// The headline figures of an emulated run: predicted seconds per step, parallel efficiency
