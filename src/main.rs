@@ -6,12 +6,12 @@
 //! P MPI ranks (rank 0 writes the outputs).
 
 use anyhow::{Result, bail};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use csph::parallel::{ParallelOptions, ParallelOutcome, resume_on_rank, run_parallel_on_rank};
 use csph::run::{RunOptions, RunOutcome, run_loaded};
-use csph::scene::{DecompositionSpec, parse_placement, parse_replace};
+use csph::scene::{DecompositionSpec, LoadedScene, SetArg, parse_placement};
+use csph_runtime::DecompositionConfig;
 use csph_runtime::emulate::{Emulation, NetworkModel};
-use csph_runtime::{DecompositionConfig, Mode};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -22,94 +22,194 @@ struct Cli {
     command: Command,
 }
 
-/// Decomposition flags; each overrides the same key of the scene's `[decomposition]` table
-/// (defaults in brackets apply when neither gives it).
+/// `--decomposition`: how the generators move.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    /// Fixed generators.
+    Static,
+    /// σ = 0: the cells follow the matter.
+    Flow,
+    /// Follow the matter and balance the load (σ > 0).
+    Balance,
+}
+
+/// `--balance-method`: how the balancer moves generators.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BalanceMethodArg {
+    /// The cell's own extent as the length scale, a relative limit on pair moves,
+    /// second-order diffusion.
+    Extent,
+    /// One diffusion step, capped at a quarter of the nearest-generator distance.
+    Nearest,
+}
+
+/// `--balance-load`: what the balancer counts as a cell's load.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BalanceLoadArg {
+    /// Compute time over the window's time.
+    Compute,
+    /// Compute + exchange (packing, encoding, unpacking messages).
+    Busy,
+    /// Own pairs + weighted halo pairs and particles: no timing, so reproducible.
+    Pairs,
+}
+
+/// `--late-rebuild`: which rebuilds the pipelined time step may do late.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum LateRebuildArg {
+    /// None.
+    #[value(alias = "false")]
+    Off,
+    /// The balancing windows' generator moves.
+    Moves,
+    /// The skin test's too.
+    #[value(alias = "true")]
+    All,
+}
+
+/// `--replace-by`: what re-placement weighs a cell by.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ReplaceByArg {
+    /// Its measured compute time.
+    Compute,
+    /// Its particle count (the moves do not depend on timings).
+    Particles,
+}
+
+/// `--replace`: `off`, `on` or a fraction, as the value of `decomposition.replace`.
+fn replace_value(s: &str) -> Result<String, String> {
+    match s {
+        "off" | "false" => Ok("false".into()),
+        "on" | "true" => Ok("true".into()),
+        _ => s
+            .parse::<f64>()
+            .map(toml_f64)
+            .map_err(|_| format!("'{s}': expected off, on or a fraction in [0, 1)")),
+    }
+}
+
+/// `W_HALO,W_PARTICLE`: two numbers (their range is checked with the rest of the
+/// decomposition), as the TOML array of `decomposition.balance_weights`.
+fn weights_value(s: &str) -> Result<String, String> {
+    let v: Vec<&str> = s.split(',').map(str::trim).collect();
+    match v.as_slice() {
+        [a, b] => {
+            let num = |x: &str| x.parse::<f64>().map_err(|_| format!("'{s}': '{x}' is not a number"));
+            Ok(format!("[{}, {}]", toml_f64(num(a)?), toml_f64(num(b)?)))
+        }
+        _ => Err(format!("'{s}': expected two numbers, W_HALO,W_PARTICLE")),
+    }
+}
+
+/// A number as TOML text that reads back to the same `f64`.
+fn toml_f64(x: f64) -> String {
+    if x.is_nan() {
+        "nan".into()
+    } else {
+        // shortest round-trip form; `inf`, `-inf` and `1e-7` are TOML too
+        format!("{x:?}")
+    }
+}
+
+/// The name of a ValueEnum value, as the scene key takes it.
+fn enum_value(v: impl ValueEnum) -> String {
+    v.to_possible_value()
+        .map(|p| p.get_name().to_string())
+        .unwrap_or_default()
+}
+
+/// Decomposition flags. Each is an alias of `--set decomposition.KEY=VALUE` (the key is
+/// named in brackets) and so overrides that key of the scene's `[decomposition]` table, with
+/// the scene's checks and errors; defaults apply when neither gives it.
 #[derive(Args, Clone, Debug)]
 struct DecompositionArgs {
-    /// Number of Voronoi cells (actors). Without it (here or in the scene) the single-cell
-    /// driver runs.
+    /// Number of Voronoi cells (actors) [decomposition.cells]. Without it (here or in the
+    /// scene) the single-cell driver runs.
     #[arg(long)]
     cells: Option<usize>,
-    /// Worker threads of the runtime [1].
+    /// Worker threads of the runtime, default 1 [decomposition.threads].
     #[arg(long)]
     threads: Option<usize>,
-    /// static | flow | balance [static].
-    #[arg(long)]
-    decomposition: Option<String>,
-    /// Weight σ of the balancing term, in [0, 1] (balance mode) [0].
+    /// How generators move, default static [decomposition.mode].
+    #[arg(long, value_name = "MODE")]
+    decomposition: Option<ModeArg>,
+    /// Weight σ of the balancing term, in [0, 1] (balance mode), default 0
+    /// [decomposition.sigma].
     #[arg(long)]
     sigma: Option<f64>,
-    /// Steps between load measurements and generator moves [10].
-    #[arg(long)]
+    /// Steps between load measurements and generator moves, default 10
+    /// [decomposition.balance_every].
+    #[arg(long, value_name = "STEPS")]
     balance_every: Option<u64>,
     /// Close a balancing window early, after at least half its steps, once the cells'
-    /// compute over it has a max/mean above this (> 1; 0: never) [0].
+    /// compute over it has a max/mean above this (> 1; 0: never), default 0
+    /// [decomposition.balance_trigger].
     #[arg(long, value_name = "IMBALANCE")]
     balance_trigger: Option<f64>,
-    /// Balancing gain κ in (0, 1]: Δg_ij = κ (L_i − L_j)/(L_i + L_j) r_ij [0.25].
-    #[arg(long)]
+    /// Balancing gain κ in (0, 1]: Δg_ij = κ (L_i − L_j)/(L_i + L_j) r_ij, default 0.25
+    /// [decomposition.balance_gain].
+    #[arg(long, value_name = "KAPPA")]
     balance_gain: Option<f64>,
-    /// How the balancer moves generators (balance mode): `extent` (the cell's own extent as
-    /// the length scale, a relative limit on pair moves, second-order diffusion) or `nearest`
-    /// (one diffusion step, capped at a quarter of the nearest-generator distance) [extent].
+    /// How the balancer moves generators (balance mode), default extent
+    /// [decomposition.balance_method].
     #[arg(long, value_name = "METHOD")]
-    balance_method: Option<String>,
-    /// What the balancer counts as a cell's load (balance mode): `compute` (compute time
-    /// over the window's time), `busy` (compute + exchange: packing, encoding, unpacking
-    /// messages) or `pairs` (own pairs + weighted halo pairs and particles: no timing, so
-    /// reproducible; see --balance-weights) [compute].
+    balance_method: Option<BalanceMethodArg>,
+    /// What the balancer counts as a cell's load (balance mode; `pairs` weighs halo pairs and
+    /// particles by --balance-weights), default compute [decomposition.balance_load].
     #[arg(long, value_name = "LOAD")]
-    balance_load: Option<String>,
+    balance_load: Option<BalanceLoadArg>,
     /// Weights of a halo pair and of a particle against an own pair in the `pairs` load,
-    /// e.g. `1.0,1.0` [1.0,1.0].
-    #[arg(long, value_name = "W_HALO,W_PARTICLE")]
+    /// e.g. `1.0,1.0`, default 1.0,1.0 [decomposition.balance_weights].
+    #[arg(long, value_name = "W_HALO,W_PARTICLE", value_parser = |s: &str| weights_value(s).map(|_| s.to_string()))]
     balance_weights: Option<String>,
-    /// Second-order diffusion weight β of the `extent` method, in [1, 2); 1 = first order [1.5].
+    /// Second-order diffusion weight β of the `extent` method, in [1, 2); 1 = first order,
+    /// default 1.5 [decomposition.balance_momentum].
     #[arg(long, value_name = "BETA")]
     balance_momentum: Option<f64>,
     /// Steps a generator move may wait for the next rebuild the skin test asks for, instead
-    /// of forcing one of its own (0: at once) [0].
+    /// of forcing one of its own (0: at once), default 0 [decomposition.balance_defer].
     #[arg(long, value_name = "STEPS")]
     balance_defer: Option<u64>,
-    /// Steps between checkpoints (0: none); `csph resume DIR` continues from the last [0].
-    #[arg(long)]
+    /// Steps between checkpoints (0: none); `csph resume DIR` continues from the last,
+    /// default 0 [decomposition.checkpoint_every].
+    #[arg(long, value_name = "STEPS")]
     checkpoint_every: Option<u64>,
     /// Initial generators: `grid` (a lattice over the particles' bounding box), `domain` (a
     /// lattice over the scene's whole domain box: cells without matter start empty), `counts`
     /// (the centroids of an equal-count recursive bisection of the particles: a start
-    /// balanced on particle counts),
-    /// `crowded:F` (the grid squeezed into the first fraction F of the box along x, a
-    /// deliberate imbalance) or `wave:A` (the grid distorted along x so that cell widths
-    /// range over 1 ± A times the mean) [grid].
+    /// balanced on particle counts), `crowded:F` (the grid squeezed into the first fraction F
+    /// of the box along x, a deliberate imbalance) or `wave:A` (the grid distorted along x so
+    /// that cell widths range over 1 ± A times the mean), default grid
+    /// [decomposition.placement].
     #[arg(long)]
     placement: Option<String>,
-    /// Steps recorded in trace.json [200].
-    #[arg(long)]
+    /// Steps recorded in trace.json, default 200 [decomposition.trace_steps].
+    #[arg(long, value_name = "STEPS")]
     trace_steps: Option<u64>,
     /// Fan-out of the tree that carries commands, reports and rebuild rounds between the
-    /// coordinator and the cells (0: flat, every cell talks to the coordinator) [16].
-    #[arg(long)]
+    /// coordinator and the cells (0: flat, every cell talks to the coordinator), default 16
+    /// [decomposition.tree_fanout].
+    #[arg(long, value_name = "FANOUT")]
     tree_fanout: Option<usize>,
     /// Margin of a rebuild's halo-band hint over the band of the last step (≥ 1; 0: no hint):
     /// the cells then send their link needs with their geometry report, one round instead of
-    /// two where the band has not grown past it [1.1].
+    /// two where the band has not grown past it, default 1.1 [decomposition.band_hint].
     #[arg(long, value_name = "MARGIN")]
     band_hint: Option<f64>,
-    /// Late rebuilds with the pipelined time step: `off`, `moves` (the balancing windows'
-    /// generator moves are rebuilt at the end of a step, their links round running during
-    /// its force pass) or `all` (the skin test's too, where it is predicted to fail at the
-    /// next step's drift) [off].
+    /// Late rebuilds with the pipelined time step: `moves` rebuilds the balancing windows'
+    /// generator moves at the end of a step, their links round running during its force
+    /// pass; `all` the skin test's too, where it is predicted to fail at the next step's
+    /// drift; default off [decomposition.late_rebuild].
     #[arg(long, value_name = "WHICH")]
-    late_rebuild: Option<String>,
+    late_rebuild: Option<LateRebuildArg>,
     /// Re-placing cells on ranks at balancing steps (MPI or emulated ranks): `off`, `on`, or
     /// a fraction F in [0, 1): move cells when the heaviest rank's compute would fall by at
-    /// least F [0.05].
-    #[arg(long, value_name = "F")]
+    /// least F, default 0.05 [decomposition.replace].
+    #[arg(long, value_name = "F", value_parser = |s: &str| replace_value(s).map(|_| s.to_string()))]
     replace: Option<String>,
-    /// What re-placement weighs a cell by: `compute` (its measured compute time) or
-    /// `particles` (its particle count: the moves do not depend on timings) [compute].
+    /// What re-placement weighs a cell by, default compute [decomposition.replace_by].
     #[arg(long, value_name = "WEIGHT")]
-    replace_by: Option<String>,
+    replace_by: Option<ReplaceByArg>,
     /// Emulate P ranks in this process (cells placed on them by position; every message
     /// charged a modelled network cost; timings in virtual time). Without --cells: one cell
     /// per rank.
@@ -120,9 +220,18 @@ struct DecompositionArgs {
     /// (L, o, g in µs; bw in GB/s; eager limit in bytes). Messages between ranks are really
     /// encoded and decoded, and the measured CPU time charged (every network but `ideal`);
     /// `encode=0` turns that off, `encode=1` on; `progress=F` gives each rank's MPI progress
-    /// thread a share F of its core (default 0). Needs --emulate-ranks [ib-hdr].
+    /// thread a share F of its core (default 0). Needs --emulate-ranks; default ib-hdr.
     #[arg(long, value_name = "MODEL")]
     network: Option<String>,
+}
+
+/// One decomposition flag as given: the flag, its value as typed, the scene key and the
+/// value as TOML text.
+struct FlagSet {
+    flag: &'static str,
+    shown: String,
+    key: &'static str,
+    value: String,
 }
 
 impl DecompositionArgs {
@@ -137,47 +246,96 @@ impl DecompositionArgs {
         Ok(Some(Emulation { ranks, network }))
     }
 
-    /// The decomposition flags given on the command line (those that only the parallel
-    /// runtime reads), as written.
-    fn given_flags(&self) -> Vec<&'static str> {
-        let given = [
-            ("--threads", self.threads.is_some()),
-            ("--decomposition", self.decomposition.is_some()),
-            ("--sigma", self.sigma.is_some()),
-            ("--balance-every", self.balance_every.is_some()),
-            ("--balance-trigger", self.balance_trigger.is_some()),
-            ("--balance-gain", self.balance_gain.is_some()),
-            ("--balance-method", self.balance_method.is_some()),
-            ("--balance-load", self.balance_load.is_some()),
-            ("--balance-weights", self.balance_weights.is_some()),
-            ("--balance-momentum", self.balance_momentum.is_some()),
-            ("--balance-defer", self.balance_defer.is_some()),
-            ("--placement", self.placement.is_some()),
-            ("--trace-steps", self.trace_steps.is_some()),
-            ("--tree-fanout", self.tree_fanout.is_some()),
-            ("--band-hint", self.band_hint.is_some()),
-            ("--late-rebuild", self.late_rebuild.is_some()),
-            ("--replace", self.replace.is_some()),
-            ("--replace-by", self.replace_by.is_some()),
+    /// The decomposition flags given on the command line, each with the scene key it sets.
+    fn given(&self) -> Vec<FlagSet> {
+        fn num<T: ToString>(v: &Option<T>) -> Option<(String, String)> {
+            v.as_ref().map(|x| (x.to_string(), x.to_string()))
+        }
+        fn float(v: &Option<f64>) -> Option<(String, String)> {
+            v.map(|x| (x.to_string(), toml_f64(x)))
+        }
+        fn choice(v: Option<impl ValueEnum>) -> Option<(String, String)> {
+            v.map(|x| {
+                let name = enum_value(x);
+                (name.clone(), format!("{name:?}"))
+            })
+        }
+        let quoted = |v: &Option<String>| v.as_ref().map(|x| (x.clone(), format!("{x:?}")));
+        // checked by their value parsers already
+        let converted = |v: &Option<String>, f: fn(&str) -> Result<String, String>| {
+            v.as_ref().map(|x| (x.clone(), f(x).unwrap_or_else(|_| x.clone())))
+        };
+        let all = [
+            ("--cells", "cells", num(&self.cells)),
+            ("--threads", "threads", num(&self.threads)),
+            ("--decomposition", "mode", choice(self.decomposition)),
+            ("--sigma", "sigma", float(&self.sigma)),
+            ("--balance-every", "balance_every", num(&self.balance_every)),
+            ("--balance-trigger", "balance_trigger", float(&self.balance_trigger)),
+            ("--balance-gain", "balance_gain", float(&self.balance_gain)),
+            ("--balance-method", "balance_method", choice(self.balance_method)),
+            ("--balance-load", "balance_load", choice(self.balance_load)),
+            (
+                "--balance-weights",
+                "balance_weights",
+                converted(&self.balance_weights, weights_value),
+            ),
+            ("--balance-momentum", "balance_momentum", float(&self.balance_momentum)),
+            ("--balance-defer", "balance_defer", num(&self.balance_defer)),
+            ("--checkpoint-every", "checkpoint_every", num(&self.checkpoint_every)),
+            ("--placement", "placement", quoted(&self.placement)),
+            ("--trace-steps", "trace_steps", num(&self.trace_steps)),
+            ("--tree-fanout", "tree_fanout", num(&self.tree_fanout)),
+            ("--band-hint", "band_hint", float(&self.band_hint)),
+            ("--late-rebuild", "late_rebuild", choice(self.late_rebuild)),
+            ("--replace", "replace", converted(&self.replace, replace_value)),
+            ("--replace-by", "replace_by", choice(self.replace_by)),
         ];
-        given.iter().filter(|(_, g)| *g).map(|(f, _)| *f).collect()
+        all.into_iter()
+            .filter_map(|(flag, key, v)| {
+                v.map(|(shown, value)| FlagSet {
+                    flag,
+                    shown,
+                    key,
+                    value,
+                })
+            })
+            .collect()
     }
 
-    /// The decomposition: CLI flags over the scene's `[decomposition]` keys over defaults;
-    /// `None` runs the single-cell driver.
-    fn config(&self, scene: Option<&DecompositionSpec>) -> Result<Option<DecompositionConfig>> {
-        let spec = scene.cloned().unwrap_or_default();
-        let defaults = DecompositionConfig::default();
-        let cells = self.cells.or(spec.cells).or(self.emulate_ranks);
-        let checkpoint_every = self.checkpoint_every.or(spec.checkpoint_every).unwrap_or(0);
+    /// The flags as `--set decomposition.KEY=VALUE` overrides, after the user's own `--set`s.
+    fn set_args(&self, sets: &[String]) -> Vec<SetArg> {
+        let mut all: Vec<SetArg> = sets.iter().map(SetArg::set).collect();
+        all.extend(self.given().into_iter().map(|f| {
+            SetArg::alias(
+                &format!("decomposition.{}", f.key),
+                &f.value,
+                format!("{} {}", f.flag, f.shown),
+            )
+        }));
+        all
+    }
+
+    /// Loads the scene with the user's `--set`s and the decomposition flags; refuses the flags
+    /// that only the parallel runtime reads when it does not run (no cells here or in the
+    /// scene).
+    fn load(&self, scene: &Path, sets: &[String]) -> Result<LoadedScene> {
+        let plain = csph::scene::load_scene(scene, sets)?;
         if self.network.is_some() && self.emulate_ranks.is_none() {
             bail!("--network models the network of emulated ranks: it needs --emulate-ranks P");
         }
-        let Some(cells) = cells else {
-            if checkpoint_every > 0 {
+        let spec = plain.scene.decomposition.clone().unwrap_or_default();
+        let parallel = self.cells.or(spec.cells).or(self.emulate_ranks).is_some();
+        if !parallel {
+            if self.checkpoint_every.or(spec.checkpoint_every).unwrap_or(0) > 0 {
                 bail!("--checkpoint-every needs the parallel runtime: give --cells N (N = 1 is fine)");
             }
-            let flags = self.given_flags();
+            let flags: Vec<&str> = self
+                .given()
+                .iter()
+                .map(|f| f.flag)
+                .filter(|f| !matches!(*f, "--cells" | "--checkpoint-every"))
+                .collect();
             if !flags.is_empty() {
                 bail!(
                     "{} only {} the parallel runtime, which runs with --cells N (N = 1 is fine) or \
@@ -188,82 +346,46 @@ impl DecompositionArgs {
                     if flags.len() == 1 { "it" } else { "them" }
                 );
             }
+        }
+        if self.given().is_empty() {
+            return Ok(plain);
+        }
+        Ok(csph::scene::load_scene_with(scene, &self.set_args(sets))?)
+    }
+
+    /// The decomposition: the scene's `[decomposition]` keys (the flags among them) over
+    /// defaults; `None` runs the single-cell driver.
+    fn config(&self, scene: Option<&DecompositionSpec>) -> Result<Option<DecompositionConfig>> {
+        let spec = scene.cloned().unwrap_or_default();
+        let defaults = DecompositionConfig::default();
+        let Some(cells) = spec.cells.or(self.emulate_ranks) else {
             return Ok(None);
         };
-        if let Some(t) = self.threads
-            && !(1..=csph_runtime::MAX_THREADS).contains(&t)
-        {
-            bail!(
-                "--threads {t}: must be in 1..={} (each worker is an OS thread)",
-                csph_runtime::MAX_THREADS
-            );
-        }
-        let mode: Mode = match (&self.decomposition, spec.mode) {
-            (Some(m), _) => m.parse()?,
-            (None, Some(m)) => m,
-            (None, None) => defaults.mode,
-        };
-        let placement = match self.placement.as_deref().or(spec.placement.as_deref()) {
+        let placement = match spec.placement.as_deref() {
             Some(p) => parse_placement(p).map_err(|e| anyhow::anyhow!("placement {e}"))?,
             None => defaults.placement,
         };
         Ok(Some(DecompositionConfig {
             cells,
-            threads: self.threads.or(spec.threads).unwrap_or(defaults.threads),
-            mode,
-            sigma: self.sigma.or(spec.sigma).unwrap_or(defaults.sigma),
-            balance_every: self
-                .balance_every
-                .or(spec.balance_every)
-                .unwrap_or(defaults.balance_every),
-            balance_trigger: self
-                .balance_trigger
-                .or(spec.balance_trigger)
-                .unwrap_or(defaults.balance_trigger),
-            balance_gain: self.balance_gain.or(spec.balance_gain).unwrap_or(defaults.balance_gain),
-            balance_method: match (&self.balance_method, spec.balance_method) {
-                (Some(m), _) => m.parse().map_err(|e| anyhow::anyhow!("--balance-method {e}"))?,
-                (None, Some(m)) => m,
-                (None, None) => defaults.balance_method,
-            },
-            balance_load: match (&self.balance_load, spec.balance_load) {
-                (Some(m), _) => m.parse().map_err(|e| anyhow::anyhow!("--balance-load {e}"))?,
-                (None, Some(m)) => m,
-                (None, None) => defaults.balance_load,
-            },
-            balance_weights: match (&self.balance_weights, spec.balance_weights) {
-                (Some(w), _) => parse_weights(w).map_err(|e| anyhow::anyhow!("--balance-weights {e}"))?,
-                (None, Some(w)) => w,
-                (None, None) => defaults.balance_weights,
-            },
-            balance_momentum: self
-                .balance_momentum
-                .or(spec.balance_momentum)
-                .unwrap_or(defaults.balance_momentum),
-            balance_defer: self
-                .balance_defer
-                .or(spec.balance_defer)
-                .unwrap_or(defaults.balance_defer),
-            checkpoint_every,
+            threads: spec.threads.unwrap_or(defaults.threads),
+            mode: spec.mode.unwrap_or(defaults.mode),
+            sigma: spec.sigma.unwrap_or(defaults.sigma),
+            balance_every: spec.balance_every.unwrap_or(defaults.balance_every),
+            balance_trigger: spec.balance_trigger.unwrap_or(defaults.balance_trigger),
+            balance_gain: spec.balance_gain.unwrap_or(defaults.balance_gain),
+            balance_method: spec.balance_method.unwrap_or(defaults.balance_method),
+            balance_load: spec.balance_load.unwrap_or(defaults.balance_load),
+            balance_weights: spec.balance_weights.unwrap_or(defaults.balance_weights),
+            balance_momentum: spec.balance_momentum.unwrap_or(defaults.balance_momentum),
+            balance_defer: spec.balance_defer.unwrap_or(defaults.balance_defer),
+            checkpoint_every: spec.checkpoint_every.unwrap_or(0),
             placement,
-            trace_steps: self.trace_steps.or(spec.trace_steps).unwrap_or(defaults.trace_steps),
-            replace: match (&self.replace, spec.replace) {
-                (Some(r), _) => parse_replace(r).map_err(|e| anyhow::anyhow!("--replace {e}"))?,
-                (None, Some(r)) => r.threshold(),
-                (None, None) => defaults.replace,
-            },
-            replace_by: match (&self.replace_by, spec.replace_by) {
-                (Some(w), _) => w.parse().map_err(|e| anyhow::anyhow!("--replace-by {e}"))?,
-                (None, Some(w)) => w,
-                (None, None) => defaults.replace_by,
-            },
-            tree_fanout: self.tree_fanout.or(spec.tree_fanout).unwrap_or(defaults.tree_fanout),
-            band_hint: self.band_hint.or(spec.band_hint).unwrap_or(defaults.band_hint),
-            late_rebuild: match (&self.late_rebuild, spec.late_rebuild) {
-                (Some(w), _) => w.parse().map_err(|e| anyhow::anyhow!("--late-rebuild {e}"))?,
-                (None, Some(w)) => w,
-                (None, None) => defaults.late_rebuild,
-            },
+            trace_steps: spec.trace_steps.unwrap_or(defaults.trace_steps),
+            replace: spec.replace.map_or(defaults.replace, |r| r.threshold()),
+            replace_by: spec.replace_by.unwrap_or(defaults.replace_by),
+            tree_fanout: spec.tree_fanout.unwrap_or(defaults.tree_fanout),
+            band_hint: spec.band_hint.unwrap_or(defaults.band_hint),
+            late_rebuild: spec.late_rebuild.unwrap_or(defaults.late_rebuild),
         }))
     }
 }
@@ -455,7 +577,7 @@ fn real_main() -> Result<()> {
             };
             let ranks = mpi_ranks();
             let emulate = decomposition.emulation()?;
-            let loaded = csph::scene::load_scene(&scene, &run.overrides)?;
+            let loaded = decomposition.load(&scene, &run.overrides)?;
             let config = decomposition.config(loaded.scene.decomposition.as_ref())?;
             // only the rank that writes looks at the folder (under MPI the others would see
             // its used.toml)
@@ -506,18 +628,5 @@ fn real_main() -> Result<()> {
             );
             Ok(())
         }
-    }
-}
-
-/// `W_HALO,W_PARTICLE`: two numbers (their range is checked with the rest of the
-/// decomposition).
-fn parse_weights(s: &str) -> Result<[f64; 2], String> {
-    let v: Vec<&str> = s.split(',').map(str::trim).collect();
-    match v.as_slice() {
-        [a, b] => {
-            let num = |x: &str| x.parse::<f64>().map_err(|_| format!("'{s}': '{x}' is not a number"));
-            Ok([num(a)?, num(b)?])
-        }
-        _ => Err(format!("'{s}': expected two numbers, W_HALO,W_PARTICLE")),
     }
 }

@@ -358,13 +358,13 @@ impl SourceMap {
         let mut message = message.into();
         let (line, column) = match self.override_of(key) {
             Some(raw) => {
-                message = format!("from --set {raw}: {message}");
+                message = format!("from {raw}: {message}");
                 (0, 0)
             }
             None => {
                 // An override below this key may be the cause: say so.
                 if let Some((_, raw)) = self.overrides.iter().find(|(p, _)| is_within(p, key)) {
-                    message = format!("{message} (after --set {raw})");
+                    message = format!("{message} (after {raw})");
                 }
                 self.locate(key)
             }

@@ -43,6 +43,7 @@ use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 pub use error::{ErrorKind, ErrorSite, SceneError, SourceMap};
+pub use overrides::SetArg;
 pub use schema::*;
 pub use setup::{InitialParticles, MAX_PARTICLES, build_particles, gresho_vortex};
 
@@ -61,9 +62,14 @@ pub struct LoadedScene {
 /// Reads, checks and resolves the scene file at `path`, after applying the `--set`
 /// overrides (`"dotted.key=value"`).
 pub fn load_scene(path: &Path, overrides: &[String]) -> Result<LoadedScene, SceneError> {
+    load_scene_with(path, &set_args(overrides))
+}
+
+/// [`load_scene`] with overrides that may stand for flags ([`overrides::SetArg`]).
+pub fn load_scene_with(path: &Path, overrides: &[SetArg]) -> Result<LoadedScene, SceneError> {
     let file = path.display().to_string();
     let text = read_scene_text(path)?;
-    let mut loaded = parse_scene(&text, &file, overrides)?;
+    let mut loaded = parse_scene_with(&text, &file, overrides)?;
     loaded.path = path.to_path_buf();
     Ok(loaded)
 }
@@ -117,6 +123,15 @@ fn read_scene_text(path: &Path) -> Result<String, SceneError> {
 
 /// Parses, checks and resolves scene text; `origin` names the file in messages.
 pub fn parse_scene(text: &str, origin: &str, overrides: &[String]) -> Result<LoadedScene, SceneError> {
+    parse_scene_with(text, origin, &set_args(overrides))
+}
+
+fn set_args(overrides: &[String]) -> Vec<SetArg> {
+    overrides.iter().map(SetArg::set).collect()
+}
+
+/// [`parse_scene`] with overrides that may stand for flags ([`overrides::SetArg`]).
+pub fn parse_scene_with(text: &str, origin: &str, overrides: &[SetArg]) -> Result<LoadedScene, SceneError> {
     let mut source = SourceMap::parse(origin, text)?;
     // With overrides, the typed pass reads a rewritten document; its own map turns a serde
     // error's span into a key path, and `source` turns the path into a line of the file.
@@ -206,7 +221,7 @@ fn typed_error(err: &toml::de::Error, typed_map: &SourceMap, source: &SourceMap)
 }
 
 /// The resolved scene as TOML, with a header naming its origin and overrides.
-fn used_toml(scene: &Scene, origin: &str, overrides: &[String]) -> Result<String, SceneError> {
+fn used_toml(scene: &Scene, origin: &str, overrides: &[SetArg]) -> Result<String, SceneError> {
     let write_error = |e: &dyn std::fmt::Display| {
         scene.source.error(
             ErrorKind::Invalid,
@@ -224,7 +239,12 @@ fn used_toml(scene: &Scene, origin: &str, overrides: &[String]) -> Result<String
     let body = toml::to_string(&table).map_err(|e| write_error(&e))?;
     let mut out = format!("# Scene as used: {origin}, defaults filled in");
     for o in overrides {
-        out.push_str(&format!("\n#   --set {o}"));
+        let set = format!("--set {}", o.set);
+        if o.given_as == set {
+            out.push_str(&format!("\n#   {set}"));
+        } else {
+            out.push_str(&format!("\n#   {} ({set})", o.given_as));
+        }
     }
     out.push_str("\n\n");
     out.push_str(&body);

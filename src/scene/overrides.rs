@@ -9,6 +9,36 @@
 
 use super::error::{ErrorKind, ErrorSite, SceneError};
 
+/// One `--set key=value` and how the command line gave it: `--set key=value` itself, or a
+/// flag that stands for it (`--threads 4` for `--set decomposition.threads=4`). Messages and
+/// `used.toml` name it as given.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SetArg {
+    /// `key=value`.
+    pub set: String,
+    /// As given on the command line.
+    pub given_as: String,
+}
+
+impl SetArg {
+    /// A `--set key=value`.
+    pub fn set(raw: impl Into<String>) -> Self {
+        let set = raw.into();
+        SetArg {
+            given_as: format!("--set {set}"),
+            set,
+        }
+    }
+
+    /// `--set key=value` given as the flag `given_as` (`--threads 4`).
+    pub fn alias(key: &str, value: &str, given_as: impl Into<String>) -> Self {
+        SetArg {
+            set: format!("{key}={value}"),
+            given_as: given_as.into(),
+        }
+    }
+}
+
 /// One step of an override's key path.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Segment {
@@ -171,15 +201,15 @@ fn display_path(path: &[Segment]) -> String {
 }
 
 /// Applies every override to the text of a scene and returns the new document text and, for
-/// each override, `(key path, override as written)`.
+/// each override, `(key path, override as given)`.
 pub(crate) fn apply_overrides(
     text: &str,
     file: &str,
-    overrides: &[String],
+    overrides: &[SetArg],
 ) -> Result<(String, Vec<(String, String)>), SceneError> {
     let parsed = overrides
         .iter()
-        .map(|raw| Override::parse(raw, file))
+        .map(|o| Override::parse(&o.set, file))
         .collect::<Result<Vec<_>, _>>()?;
     let mut root: toml::Table = toml::from_str(text).map_err(|e| {
         SceneError::new(
@@ -205,7 +235,14 @@ pub(crate) fn apply_overrides(
             message: format!("cannot write the overridden scene: {e}"),
         })
     })?;
-    Ok((text, parsed.iter().map(|o| (o.key_path(), o.raw.clone())).collect()))
+    Ok((
+        text,
+        parsed
+            .iter()
+            .zip(overrides)
+            .map(|(o, given)| (o.key_path(), given.given_as.clone()))
+            .collect(),
+    ))
 }
 
 #[cfg(test)]
