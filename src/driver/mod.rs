@@ -10,7 +10,7 @@
 //!    [`schedule::Schedule`]; the parallel driver ([`crate::parallel`]) hands the same set-up
 //!    to the runtime ([`csph_runtime::run_distributed_boxed`]), whose coordinator applies the
 //!    same rules.
-//! 3. [`finish`]: validation against `[exact]`, `summary.json`, `final.csv` and the final
+//! 3. [`finish()`]: validation against `[exact]`, `summary.json`, `final.csv` and the final
 //!    profile, the driver's own late outputs, the pictures, and the exit status (a failed
 //!    comparison or an energy drift past its limit fails the run, its outputs kept).
 //!
