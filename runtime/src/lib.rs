@@ -17,6 +17,9 @@
 //! * [`geometry`] — generators, assignment, links, halo bands, balancing shifts;
 //! * [`message`] — the message vocabulary; [`transport`] — the transport interface;
 //! * [`output`] — writer, checkpoints, Chrome trace, load table;
+//! * [`error`] — typed errors: a cell's failed step, the writer's, a checkpoint's, MPI's;
+//! * [`cell`] — the cell actor, one module per phase of its step; [`tree`] — the combining
+//!   tree of commands and reports;
 //! * [`placement`] — cells on ranks by generator position; [`probe`] — probe records;
 //! * [`emulate`] — many ranks in one process: LogGP network model and virtual clocks;
 //! * `mpi` (feature `mpi`) — cells on MPI ranks.
@@ -29,6 +32,7 @@ pub mod cell;
 pub mod config;
 pub mod coordinator;
 pub mod emulate;
+pub mod error;
 pub mod geometry;
 pub mod message;
 #[cfg(feature = "mpi")]
@@ -59,6 +63,7 @@ pub use config::{
     ReplaceWeight,
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
+pub use error::{CheckpointError, FailureKind, MpiError, StepFailure, WriterError};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 
 use crate::coordinator::Coordinator;
@@ -78,9 +83,15 @@ pub enum RuntimeError {
     /// Bad decomposition parameters.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// A physics phase failed (the message names the step, cell and particle).
+    /// A step failed, in the coordinator's words: the failing cell's [`StepFailure`] (it
+    /// names the step, cell and particle), relayed as text, or the coordinator's own (a time
+    /// step that collapsed).
     #[error("{0}")]
     Physics(String),
+    /// A cell of this process failed (on a rank without the coordinator: the cause of the
+    /// failure, rather than a cell stopped because of one elsewhere).
+    #[error("{0}")]
+    Step(StepFailure),
     /// Setting up a cell's stepper failed.
     #[error("cell {cell}: {source}")]
     Setup {
@@ -94,13 +105,21 @@ pub enum RuntimeError {
     Internal(String),
     /// Output or checkpoint writing failed.
     #[error("output: {0}")]
-    Output(String),
+    Output(WriterError),
     /// Cells cannot be placed on the ranks.
     #[error("placement: {0}")]
     Placement(String),
     /// The MPI layer failed (or the ranks disagree).
     #[error("MPI: {0}")]
-    Mpi(String),
+    Mpi(MpiError),
+}
+
+impl RuntimeError {
+    /// True for a cell stopped because of a failure elsewhere ([`StepFailure::is_consequence`]):
+    /// not the root cause of a failed run.
+    pub fn is_consequence(&self) -> bool {
+        matches!(self, RuntimeError::Step(f) if f.is_consequence())
+    }
 }
 
 /// What to run.
@@ -663,7 +682,7 @@ where
                                     transport.local_rank()
                                 );
                                 let _ = transport.send(n, n, Message::Failed(why.clone()));
-                                errors.push(why);
+                                errors.push(RuntimeError::Internal(why));
                                 continue;
                             };
                             let mut cell =
@@ -706,20 +725,20 @@ where
                     handles.extend(adopted);
                     errors.extend(host_errors);
                 }
-                Err(e) => errors.push(format!("host task: {e}")),
+                Err(e) => errors.push(RuntimeError::Internal(format!("host task: {e}"))),
             }
         }
         for h in handles {
             match h.await {
-                Ok(Err(e)) => errors.push(e),
-                Err(e) => errors.push(format!("cell task: {e}")),
+                Ok(Err(e)) => errors.push(RuntimeError::Step(e)),
+                Err(e) => errors.push(RuntimeError::Internal(format!("cell task: {e}"))),
                 Ok(Ok(())) => {}
             }
         }
         // the cause rather than a cell that was stopped because of it
         let cell_error = errors
             .iter()
-            .position(|e| !e.contains(" stopped: "))
+            .position(|e| !e.is_consequence())
             .or((!errors.is_empty()).then_some(0))
             .map(|k| errors.swap_remove(k));
         stop_flag.store(true, Ordering::Relaxed);
@@ -732,7 +751,7 @@ where
     let Some(res) = res else {
         // a rank without the coordinator: only its cells' fate
         return match cell_error {
-            Some(e) => Err(RuntimeError::Physics(e)),
+            Some(e) => Err(e),
             None => Ok(None),
         };
     };

@@ -47,12 +47,13 @@ use mpi::topology::{Communicator, SimpleCommunicator};
 use mpi::traits::CommunicatorCollectives;
 use tokio::sync::mpsc as tmpsc;
 
+use crate::error::MpiError;
 use crate::message::Message;
 use crate::transport::{Envelope, LocalReceiver, Transport, TransportError, channels};
 
 const TAG: i32 = 17;
 
-type Deliver = Box<dyn FnMut(Vec<u8>) -> Result<(), String> + Send>;
+type Deliver = Box<dyn FnMut(Vec<u8>) -> Result<(), MpiError> + Send>;
 
 enum Req {
     Send {
@@ -67,7 +68,7 @@ enum Req {
     Detach,
     Finish {
         timeout: Duration,
-        reply: mpsc::Sender<Result<(), String>>,
+        reply: mpsc::Sender<Result<(), MpiError>>,
     },
     Abort(i32),
     Stop,
@@ -99,7 +100,7 @@ pub fn launched_by_mpi() -> bool {
 
 /// Initialises MPI once per process (when started by an MPI launcher) and starts the
 /// progress thread; `None` otherwise.
-pub fn init_if_launched() -> Result<Option<&'static MpiWorld>, String> {
+pub fn init_if_launched() -> Result<Option<&'static MpiWorld>, MpiError> {
     if let Some(w) = WORLD.get() {
         return Ok(Some(w));
     }
@@ -111,10 +112,8 @@ pub fn init_if_launched() -> Result<Option<&'static MpiWorld>, String> {
     let thread = std::thread::Builder::new()
         .name("csph-mpi-progress".into())
         .spawn(move || progress(init_tx, rx))
-        .map_err(|e| format!("cannot start the MPI progress thread: {e}"))?;
-    let (rank, size) = init_rx
-        .recv()
-        .map_err(|_| "the MPI progress thread died during MPI_Init".to_string())??;
+        .map_err(MpiError::Thread)?;
+    let (rank, size) = init_rx.recv().map_err(|_| MpiError::InitDied)??;
     let w = MpiWorld {
         rank,
         size,
@@ -142,53 +141,49 @@ impl MpiWorld {
         self.size
     }
 
-    fn request(&self, r: Req) -> Result<(), String> {
+    fn request(&self, r: Req) -> Result<(), MpiError> {
         self.tx
             .lock()
-            .map_err(|_| "MPI request channel poisoned".to_string())?
+            .map_err(|_| MpiError::Poisoned)?
             .send(r)
-            .map_err(|_| "the MPI progress thread has stopped".to_string())
+            .map_err(|_| MpiError::Stopped)
     }
 
-    fn sender(&self) -> Result<mpsc::Sender<Req>, String> {
-        Ok(self
-            .tx
-            .lock()
-            .map_err(|_| "MPI request channel poisoned".to_string())?
-            .clone())
+    fn sender(&self) -> Result<mpsc::Sender<Req>, MpiError> {
+        Ok(self.tx.lock().map_err(|_| MpiError::Poisoned)?.clone())
     }
 
     /// Every rank's `value` (`MPI_Allgather`).
-    pub fn all_gather(&self, value: u64) -> Result<Vec<u64>, String> {
+    pub fn all_gather(&self, value: u64) -> Result<Vec<u64>, MpiError> {
         let (reply, rx) = mpsc::channel();
         self.request(Req::AllGather { value, reply })?;
-        rx.recv().map_err(|_| "MPI_Allgather failed".to_string())
+        rx.recv().map_err(|_| MpiError::AllGather)
     }
 
     /// Checks that every rank has the same `fingerprint` of `what`; the same error on every
     /// rank otherwise.
-    pub fn check_same(&self, fingerprint: u64, what: &str) -> Result<(), String> {
+    pub fn check_same(&self, fingerprint: u64, what: &str) -> Result<(), MpiError> {
         let all = self.all_gather(fingerprint)?;
         let differ: Vec<usize> = (0..all.len()).filter(|&r| all[r] != all[0]).collect();
         if differ.is_empty() {
             return Ok(());
         }
-        Err(format!(
-            "{what} differs between ranks: ranks {differ:?} do not match rank 0 (fingerprints {}); every rank must run the same scene, overrides and flags",
-            all.iter().map(|h| format!("{h:016x}")).collect::<Vec<_>>().join(", ")
-        ))
+        Err(MpiError::Mismatch {
+            what: what.to_string(),
+            differ,
+            fingerprints: all,
+        })
     }
 
     /// Waits until every send of this rank has completed and every rank got here (an
     /// `MPI_Ibarrier` tested while incoming messages are still drained), at most `timeout`.
-    pub fn finish(&self, timeout: Duration) -> Result<(), String> {
+    pub fn finish(&self, timeout: Duration) -> Result<(), MpiError> {
         if self.finished.swap(true, Ordering::SeqCst) {
             return Ok(());
         }
         let (reply, rx) = mpsc::channel();
         self.request(Req::Finish { timeout, reply })?;
-        rx.recv()
-            .map_err(|_| "the MPI progress thread stopped in the final barrier".to_string())?
+        rx.recv().map_err(|_| MpiError::BarrierStopped)?
     }
 
     /// Ends the whole job now (`MPI_Abort`): for a rank that cannot finish with the others.
@@ -227,9 +222,9 @@ struct PendingSend {
     buf: *mut [u8],
 }
 
-fn progress(init: mpsc::Sender<Result<(usize, usize), String>>, rx: mpsc::Receiver<Req>) {
+fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Receiver<Req>) {
     let Some((universe, _level)) = mpi::initialize_with_threading(Threading::Funneled) else {
-        let _ = init.send(Err("MPI is already initialised or cannot be initialised".into()));
+        let _ = init.send(Err(MpiError::Init));
         return;
     };
     let world = universe.world();
@@ -389,17 +384,16 @@ impl Progress {
         }
     }
 
-    fn finish(&mut self, timeout: Duration) -> Result<(), String> {
+    fn finish(&mut self, timeout: Duration) -> Result<(), MpiError> {
         let deadline = Instant::now() + timeout;
         while !self.sends.is_empty() {
             self.test_sends();
             self.poll_incoming();
             if Instant::now() > deadline {
-                return Err(format!(
-                    "{} messages to other ranks never completed within {:.0} s (a rank has stopped?)",
-                    self.sends.len(),
-                    timeout.as_secs_f64()
-                ));
+                return Err(MpiError::SendsIncomplete {
+                    count: self.sends.len(),
+                    timeout_s: timeout.as_secs_f64(),
+                });
             }
             std::thread::sleep(Duration::from_micros(20));
         }
@@ -413,10 +407,9 @@ impl Progress {
             if Instant::now() > deadline {
                 // the request cannot be dropped incomplete; the caller aborts the job
                 std::mem::forget(barrier);
-                return Err(format!(
-                    "the other ranks did not reach the end of the run within {:.0} s",
-                    timeout.as_secs_f64()
-                ));
+                return Err(MpiError::BarrierTimeout {
+                    timeout_s: timeout.as_secs_f64(),
+                });
             }
             std::thread::sleep(Duration::from_micros(50));
         }
@@ -463,7 +456,7 @@ impl<const D: usize> MpiTransport<D> {
     /// A transport over `world` for endpoints placed by `rank_of` (cells, coordinator, writer)
     /// and the receivers of every endpoint. Incoming messages that arrived before this call
     /// are delivered now.
-    pub fn new(world: &MpiWorld, rank_of: Vec<usize>) -> Result<(Arc<Self>, MpiEndpoints<D>), String> {
+    pub fn new(world: &MpiWorld, rank_of: Vec<usize>) -> Result<(Arc<Self>, MpiEndpoints<D>), MpiError> {
         let n = rank_of.len();
         let (local, receivers) = channels::<D>(n);
         let (host_tx, host_rx) = channels::<D>(1);
@@ -473,29 +466,29 @@ impl<const D: usize> MpiTransport<D> {
         let deliver_host = host.clone();
         let deliver: Deliver = Box::new(move |bytes: Vec<u8>| {
             if bytes.len() < 8 {
-                return Err(format!("a {}-byte message is too short for its header", bytes.len()));
+                return Err(MpiError::ShortMessage(bytes.len()));
             }
             let from = u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]) as usize;
             let to = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize;
             let (msg, _): (Message<D>, usize) =
-                bincode::serde::decode_from_slice(&bytes[8..], bincode::config::standard())
-                    .map_err(|e| format!("cannot decode a message from endpoint {from} to {to}: {e}"))?;
+                bincode::serde::decode_from_slice(&bytes[8..], bincode::config::standard()).map_err(|e| {
+                    MpiError::Decode {
+                        from,
+                        to,
+                        why: e.to_string(),
+                    }
+                })?;
             let tx = if to == n || matches!(msg, Message::Adopt(_)) {
                 &deliver_host
             } else {
-                deliver_to
-                    .get(to)
-                    .ok_or_else(|| format!("a message for endpoint {to}, but there are {n}"))?
+                deliver_to.get(to).ok_or(MpiError::NoEndpoint { to, n })?
             };
             // a receiver that has finished (after an abort) drops late messages
             let _ = tx.send(envelope(from, msg));
             Ok(())
         });
         world.request(Req::Attach(deliver))?;
-        let host_rx = host_rx
-            .into_iter()
-            .next()
-            .ok_or_else(|| "no host channel".to_string())?;
+        let host_rx = host_rx.into_iter().next().ok_or(MpiError::NoHostChannel)?;
         Ok((
             Arc::new(MpiTransport {
                 rank: me,

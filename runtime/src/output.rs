@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::DecompositionConfig;
 use crate::coordinator::{CoordinatorState, LoadRow};
+use crate::error::{CheckpointError, WriterError};
 use crate::message::{Frame, FramePurpose, Message, ParticleBatch, TraceEvent};
 use crate::transport::Receiver;
 
@@ -26,7 +27,8 @@ pub struct MergedFrame<const D: usize> {
     pub cell: Vec<u32>,
 }
 
-/// Receives snapshots on the writer thread (never on a compute actor).
+/// Receives snapshots on the writer thread (never on a compute actor). A sink's error is in
+/// its own words (the writer names the snapshot or probe it failed on, [`WriterError`]).
 pub trait OutputSink<const D: usize>: Send + 'static {
     /// Snapshot number `index`.
     fn snapshot(&mut self, index: usize, frame: &MergedFrame<D>) -> Result<(), String>;
@@ -69,48 +71,57 @@ pub struct Checkpoint<const D: usize> {
 
 impl<const D: usize> Checkpoint<D> {
     /// Reads a checkpoint file; an error says in words what is wrong with it.
-    pub fn read(path: &Path) -> Result<Self, String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
-        let (version, _) = header_of(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn read(path: &Path) -> Result<Self, CheckpointError> {
+        let bytes = read_file(path)?;
+        let (version, _) = header_of(path, &bytes)?;
         if version != crate::PROTOCOL_VERSION {
-            return Err(format!(
-                "{}: checkpoint version {version} (this build reads {})",
-                path.display(),
-                crate::PROTOCOL_VERSION
-            ));
+            return Err(CheckpointError::Version {
+                path: path.to_path_buf(),
+                found: version,
+            });
         }
         let (ck, _): (Self, usize) =
             bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).map_err(|e| {
-                format!(
-                    "{}: not a readable csph checkpoint of dimension {D}: {}",
-                    path.display(),
-                    decode_error_words(&e, bytes.len())
-                )
+                CheckpointError::Decode {
+                    path: path.to_path_buf(),
+                    dim: D,
+                    why: decode_error_words(&e, bytes.len()),
+                }
             })?;
         Ok(ck)
     }
 
     /// Writes it atomically (temporary file, fsync, rename): a crash while writing leaves the
     /// previous checkpoint intact, and a failed write removes its temporary file.
-    pub fn write(&self, path: &Path) -> Result<(), String> {
-        let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())
-            .map_err(|e| format!("checkpoint encoding: {e}"))?;
-        write_atomic(path, &bytes)
+    pub fn write(&self, path: &Path) -> Result<(), CheckpointError> {
+        let bytes =
+            bincode::serde::encode_to_vec(self, bincode::config::standard()).map_err(CheckpointError::Encode)?;
+        write_atomic(path, &bytes).map_err(|e| CheckpointError::Write(e.to_string()))
     }
 
     /// The format version and the scene fingerprint at the start of a checkpoint file,
     /// without decoding the rest (whatever its dimension).
-    pub fn header(path: &Path) -> Result<(u32, u64), String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
-        header_of(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn header(path: &Path) -> Result<(u32, u64), CheckpointError> {
+        header_of(path, &read_file(path)?)
     }
 }
 
-/// The `(version, scene)` fields that open an encoded [`Checkpoint`].
-fn header_of(bytes: &[u8]) -> Result<(u32, u64), String> {
+/// The bytes of the checkpoint file `path`.
+fn read_file(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    std::fs::read(path).map_err(|io| CheckpointError::Read {
+        path: path.to_path_buf(),
+        io,
+    })
+}
+
+/// The `(version, scene)` fields that open an encoded [`Checkpoint`] (`bytes`, of `path`).
+fn header_of(path: &Path, bytes: &[u8]) -> Result<(u32, u64), CheckpointError> {
     bincode::serde::decode_from_slice::<(u32, u64), _>(bytes, bincode::config::standard())
         .map(|(h, _)| h)
-        .map_err(|e| format!("not a csph checkpoint: {}", decode_error_words(&e, bytes.len())))
+        .map_err(|e| CheckpointError::Header {
+            path: path.to_path_buf(),
+            why: decode_error_words(&e, bytes.len()),
+        })
 }
 
 /// A checkpoint decoding error in words (not the decoder's Debug form).
@@ -261,7 +272,7 @@ pub(crate) struct WriterOutcome<const D: usize> {
     pub final_frame: Option<MergedFrame<D>>,
     pub traces: Vec<Vec<TraceEvent>>,
     pub rebuilds: Vec<u64>,
-    pub error: Option<String>,
+    pub error: Option<WriterError>,
 }
 
 /// The writer actor (an OS thread): assembles frames, calls the sink, writes checkpoints.
@@ -284,7 +295,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
         error: None,
     };
     let mut done = false;
-    let note = |out: &mut WriterOutcome<D>, e: String| {
+    let note = |out: &mut WriterOutcome<D>, e: WriterError| {
         if out.error.is_none() {
             out.error = Some(e);
         }
@@ -301,7 +312,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
                         FramePurpose::Snapshot(k) => {
                             let m = merge(all, &domain);
                             if let Err(e) = sink.snapshot(k, &m) {
-                                note(&mut out, format!("snapshot {k}: {e}"));
+                                note(&mut out, WriterError::Snapshot { index: k, why: e });
                             }
                         }
                         FramePurpose::Final => {
@@ -321,7 +332,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             Message::ProbeRows(rows) => {
                 for (k, row) in rows {
                     if let Err(e) = sink.probe_row(k as usize, &row) {
-                        note(&mut out, format!("probe {k}: {e}"));
+                        note(&mut out, WriterError::Probe { probe: k, why: e });
                     }
                 }
             }
@@ -329,7 +340,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             Message::Trace(t) if env.from < n => traces[env.from].get_or_insert_with(Vec::new).extend(t),
             Message::Done => done = true,
             Message::Abort(why) => {
-                note(&mut out, why);
+                note(&mut out, WriterError::Aborted(why));
                 break;
             }
             _ => {}
@@ -360,7 +371,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             if let Some(p) = &checkpoint_path
                 && let Err(e) = ck.write(p)
             {
-                note(&mut out, e);
+                note(&mut out, WriterError::Checkpoint(e));
             }
         }
         if done && out.final_frame.is_some() && traces.iter().all(|t| t.is_some()) {
@@ -368,7 +379,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
         }
     }
     if let Err(e) = sink.finish() {
-        note(&mut out, e);
+        note(&mut out, WriterError::Finish(e));
     }
     out.traces = traces.into_iter().map(|t| t.unwrap_or_default()).collect();
     out
@@ -409,11 +420,13 @@ mod tests {
         assert_eq!(Checkpoint::<2>::read(&path).expect("read").scene, 0x1234_5678_9abc_def0);
         let bytes = std::fs::read(&path).expect("bytes");
         std::fs::write(&path, &bytes[..bytes.len() - 3]).expect("truncate");
-        let e = Checkpoint::<2>::read(&path).expect_err("a truncated checkpoint");
+        let e = Checkpoint::<2>::read(&path)
+            .expect_err("a truncated checkpoint")
+            .to_string();
         assert!(e.contains("truncated") && e.contains("checkpoint.bin"), "{e}");
         assert!(!e.contains("UnexpectedEnd"), "the decoder's Debug form: {e}");
         std::fs::write(&path, b"").expect("empty");
-        let e = Checkpoint::<2>::read(&path).expect_err("an empty file");
+        let e = Checkpoint::<2>::read(&path).expect_err("an empty file").to_string();
         assert!(e.contains("truncated"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -424,7 +437,10 @@ mod tests {
         // the rename fails (as for root too): checkpoint.bin is a non-empty folder
         let path = dir.join("checkpoint.bin");
         std::fs::create_dir_all(path.join("inside")).expect("blocking folder");
-        let e = checkpoint(1).write(&path).expect_err("the rename must fail");
+        let e = checkpoint(1)
+            .write(&path)
+            .expect_err("the rename must fail")
+            .to_string();
         assert!(e.contains("checkpoint.bin"), "{e}");
         assert!(
             !dir.join("checkpoint.bin.tmp").exists(),
