@@ -217,8 +217,8 @@ fn runtime_error(origin: &str, e: impl std::fmt::Display) -> anyhow::Error {
 }
 
 /// A checkpoint's error (it names its file already).
-fn checkpoint_error(e: String) -> anyhow::Error {
-    anyhow!(e)
+fn checkpoint_error(e: csph_runtime::CheckpointError) -> anyhow::Error {
+    anyhow!("{e}")
 }
 
 /// Writes snapshots (VTU + PVD, 1D profiles) and, at the end (or at a failure), the probe
