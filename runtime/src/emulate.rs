@@ -326,16 +326,30 @@ impl EmulationReport {
 
     /// `ranks.csv`: step, rank, virtual compute / wait / exchange seconds, step time.
     pub fn ranks_csv(&self) -> String {
-        let mut s = String::from("step,rank,compute_s,wait_s,exchange_s,step_time_s,rebuild\n");
-        for st in &self.steps {
-            for (r, rs) in st.ranks.iter().enumerate() {
-                s.push_str(&format!(
-                    "{},{},{:e},{:e},{:e},{:e},{}\n",
-                    st.step, r, rs.compute_s, rs.wait_s, rs.exchange_s, st.time_s, st.rebuild as u8
-                ));
-            }
-        }
-        s
+        let header = [
+            "step",
+            "rank",
+            "compute_s",
+            "wait_s",
+            "exchange_s",
+            "step_time_s",
+            "rebuild",
+        ]
+        .map(String::from);
+        let records = self.steps.iter().flat_map(|st| {
+            st.ranks.iter().enumerate().map(move |(r, rs)| {
+                [
+                    st.step.to_string(),
+                    r.to_string(),
+                    format!("{:e}", rs.compute_s),
+                    format!("{:e}", rs.wait_s),
+                    format!("{:e}", rs.exchange_s),
+                    format!("{:e}", st.time_s),
+                    (st.rebuild as u8).to_string(),
+                ]
+            })
+        });
+        crate::output::csv_text(std::iter::once(header).chain(records))
     }
 }
 

@@ -24,6 +24,8 @@
 //! * [`cell`] — the cell actor, one module per phase of its step; [`tree`] — the combining
 //!   tree of commands and reports;
 //! * [`placement`] — cells on ranks by generator position; [`probe`] — probe records;
+//! * [`timeline`] — the time-step rules (end time, snapshot times, collapse) both drivers
+//!   follow;
 //! * [`emulate`] — many ranks in one process: LogGP network model and virtual clocks;
 //! * `mpi` (feature `mpi`) — cells on MPI ranks.
 //!
@@ -44,6 +46,7 @@ pub mod output;
 pub mod placement;
 pub mod probe;
 pub mod report;
+pub mod timeline;
 pub mod transport;
 pub mod tree;
 

@@ -234,42 +234,93 @@ pub fn trace_json(traces: &[Vec<TraceEvent>]) -> String {
     serde_json::json!({"traceEvents": ev, "displayTimeUnit": "ms"}).to_string()
 }
 
+/// A CSV record writer over `w`, the one every table of this code goes through (the runtime's and the binary's): `,`
+/// between fields, `\n` after each record, a field quoted only where it holds `,`, `"`, CR or
+/// LF (`QuoteStyle::Necessary`, so numbers and plain names are written as they are). Numbers
+/// are formatted by the callers (here `{:e}`); a record of another width than the first is an
+/// error.
+pub fn record_writer<W: std::io::Write>(w: W) -> ::csv::Writer<W> {
+    ::csv::WriterBuilder::new()
+        .has_headers(false)
+        .quote_style(::csv::QuoteStyle::Necessary)
+        .terminator(::csv::Terminator::Any(b'\n'))
+        .from_writer(w)
+}
+
+/// The CSV text of `records` (the header first), through [`record_writer`].
+pub fn csv_text<R, F>(records: impl IntoIterator<Item = R>) -> String
+where
+    R: IntoIterator<Item = F>,
+    F: AsRef<str>,
+{
+    let mut w = record_writer(Vec::new());
+    for record in records {
+        // writing into memory fails only on a record of the wrong width, a caller's bug
+        if let Err(e) = w.write_record(record.into_iter().map(|f| f.as_ref().as_bytes().to_vec())) {
+            panic!("CSV record: {e}");
+        }
+    }
+    let bytes = w
+        .into_inner()
+        .unwrap_or_else(|e| panic!("CSV into memory: {}", e.error()));
+    // every field was a str
+    String::from_utf8(bytes).unwrap_or_else(|e| panic!("CSV text: {e}"))
+}
+
 /// `load.csv`: one row per balancing step: step, time, imbalance (max/mean load), emulated
 /// compute share, rank imbalance (max/mean compute of the ranks), cells moved to another
 /// rank, then the load of every cell.
 pub fn load_csv(rows: &[LoadRow]) -> String {
     let n = rows.first().map(|r| r.load.len()).unwrap_or(0);
-    let mut s = String::from("step,time,imbalance,emulated_share,rank_imbalance,moved");
-    for c in 0..n {
-        s.push_str(&format!(",L_{c}"));
-    }
-    s.push('\n');
-    for r in rows {
-        s.push_str(&format!(
-            "{},{:e},{:.6},{:.6},{:.6},{}",
-            r.step, r.time, r.imbalance, r.emulated_share, r.rank_imbalance, r.moved
-        ));
-        for l in &r.load {
-            s.push_str(&format!(",{l:.6}"));
-        }
-        s.push('\n');
-    }
-    s
+    let mut header: Vec<String> = ["step", "time", "imbalance", "emulated_share", "rank_imbalance", "moved"]
+        .map(String::from)
+        .to_vec();
+    header.extend((0..n).map(|c| format!("L_{c}")));
+    let records = rows.iter().map(|r| {
+        let mut f = vec![
+            r.step.to_string(),
+            format!("{:e}", r.time),
+            format!("{:.6}", r.imbalance),
+            format!("{:.6}", r.emulated_share),
+            format!("{:.6}", r.rank_imbalance),
+            r.moved.to_string(),
+        ];
+        f.extend(r.load.iter().map(|l| format!("{l:.6}")));
+        f
+    });
+    csv_text(std::iter::once(header).chain(records))
 }
 
 /// `work.csv`: one row per balancing step and cell, with the cell's sums over the window:
 /// compute and exchange seconds, own pairs, halo pairs and particles (summed over the steps).
 /// What a cost model of the pair passes is fitted to (BENCHMARKS.md, issue 3, session 17).
 pub fn work_csv(rows: &[LoadRow]) -> String {
-    let mut s = String::from("step,cell,compute_s,exchange_s,own_pairs,halo_pairs,particles\n");
-    for r in rows {
-        for (c, w) in r.work.iter().enumerate() {
+    let header = [
+        "step",
+        "cell",
+        "compute_s",
+        "exchange_s",
+        "own_pairs",
+        "halo_pairs",
+        "particles",
+    ]
+    .map(String::from);
+    let records = rows.iter().flat_map(|r| {
+        r.work.iter().enumerate().map(move |(c, w)| {
             let ex = r.exchange_s.get(c).copied().unwrap_or(0.0);
             let cs = r.compute_s.get(c).copied().unwrap_or(0.0);
-            s.push_str(&format!("{},{c},{cs:e},{ex:e},{},{},{}\n", r.step, w[0], w[1], w[2]));
-        }
-    }
-    s
+            [
+                r.step.to_string(),
+                c.to_string(),
+                format!("{cs:e}"),
+                format!("{ex:e}"),
+                w[0].to_string(),
+                w[1].to_string(),
+                w[2].to_string(),
+            ]
+        })
+    });
+    csv_text(std::iter::once(header).chain(records))
 }
 
 /// Merges cell frames (in cell order) into one frame ordered by id.

@@ -11,7 +11,7 @@
 //! [`read_particles_csv`] reproduces the snapshot bit for bit.
 
 use std::fmt::Write as _;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use super::{OutputError, Snapshot, TENSOR_COMPONENTS, write_atomic_with};
@@ -73,38 +73,7 @@ pub fn particle_columns(snap: &Snapshot) -> Vec<String> {
     columns(snap).into_iter().map(|(name, _)| name).collect()
 }
 
-/// A CSV record writer over `w`, the one every table of this crate goes through: `,`
-/// between fields, `\n` after each record, a field quoted only where it holds `,`, `"`, CR or
-/// LF (`QuoteStyle::Necessary`, so numbers and plain names are written as they are). Numbers
-/// are formatted by the callers (here `{:e}`); a record of another width than the first is an
-/// error.
-pub fn record_writer<W: Write>(w: W) -> ::csv::Writer<W> {
-    ::csv::WriterBuilder::new()
-        .has_headers(false)
-        .quote_style(::csv::QuoteStyle::Necessary)
-        .terminator(::csv::Terminator::Any(b'\n'))
-        .from_writer(w)
-}
-
-/// The CSV text of `records` (the header first), through [`record_writer`].
-pub fn csv_text<R, F>(records: impl IntoIterator<Item = R>) -> String
-where
-    R: IntoIterator<Item = F>,
-    F: AsRef<str>,
-{
-    let mut w = record_writer(Vec::new());
-    for record in records {
-        // writing into memory fails only on a record of the wrong width, a caller's bug
-        if let Err(e) = w.write_record(record.into_iter().map(|f| f.as_ref().as_bytes().to_vec())) {
-            panic!("CSV record: {e}");
-        }
-    }
-    let bytes = w
-        .into_inner()
-        .unwrap_or_else(|e| panic!("CSV into memory: {}", e.error()));
-    // every field was a str
-    String::from_utf8(bytes).unwrap_or_else(|e| panic!("CSV text: {e}"))
-}
+pub use csph_runtime::output::{csv_text, record_writer};
 
 fn write_table(path: &Path, snap: &Snapshot, order: Option<&[usize]>) -> Result<(), OutputError> {
     snap.validate(path)?;

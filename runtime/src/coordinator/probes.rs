@@ -29,7 +29,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         if rows.last().is_some_and(|r| r[0] == t) {
             return false;
         }
-        rows.is_empty() || t >= self.state.probe_next[k] || t >= self.t_end * (1.0 - 1e-12)
+        rows.is_empty() || t >= self.state.probe_next[k] || crate::timeline::finished(t, self.t_end)
     }
 
     /// Keeps, for every due probe, the best of the cells' candidates (in cell order: nearest

@@ -11,6 +11,7 @@ use csph_physics::stepper::FRAMES_ALL;
 use super::Coordinator;
 use crate::config::LateRebuild;
 use crate::message::{EarlyReport, Message, StepCommand, StepReport};
+use crate::timeline;
 use crate::transport::Transport;
 
 /// The command of step `step` that does nothing but step: no rebuild, snapshot, checkpoint
@@ -149,7 +150,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     fn snapshot_due(&mut self) -> Option<usize> {
         let s = &mut self.state;
         let (t, t_end) = (s.t, self.t_end);
-        if self.snapshot_every > 0.0 && t >= s.next_out - 1e-12 * t_end.max(1.0) {
+        if self.snapshot_every > 0.0 && timeline::snapshot_is_due(t, s.next_out, t_end) {
             let k = s.n_out;
             s.n_out += 1;
             s.next_out += self.snapshot_every;
@@ -164,7 +165,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
 
     /// Whether the run has reached its end time.
     fn run_ends(&self) -> bool {
-        self.state.t >= self.t_end * (1.0 - 1e-12)
+        timeline::finished(self.state.t, self.t_end)
     }
 
     /// Whether a checkpoint is due before the next step (every `checkpoint_every` steps).
@@ -178,11 +179,8 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     fn step_size(&self, dt_cand: f64, limiter: usize) -> Result<f64, String> {
         let s = &self.state;
         let (t, t_end) = (s.t, self.t_end);
-        let mut dt = dt_cand.min(t_end - t);
-        if s.next_out > t {
-            dt = dt.min(s.next_out - t);
-        }
-        if dt.is_nan() || dt <= 1e-14 * t_end {
+        let dt = timeline::step_size(t, dt_cand, t_end, s.next_out);
+        if timeline::collapsed(dt, t_end) {
             return Err(format!(
                 "time step collapsed to {dt:e} at step {}, t = {t:e} (cell {limiter})",
                 s.step
@@ -219,7 +217,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         let late_ok = late != LateRebuild::Off;
         let any_late = any_late && late == LateRebuild::All;
         cmd.rebuild = any_rebuild || forced || (moved && !late_ok);
-        let last = self.state.t + cmd.dt >= self.t_end * (1.0 - 1e-12);
+        let last = timeline::finished(self.state.t + cmd.dt, self.t_end);
         cmd.late = !cmd.rebuild && late_ok && !last && (any_late || moved);
         if !(cmd.rebuild || cmd.late) {
             return;
