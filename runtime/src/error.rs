@@ -384,3 +384,50 @@ mod tests {
         );
     }
 }
+
+/// The coordinator stopped the run: a cell's failure it relayed, or one of its own.
+#[derive(Debug, Error)]
+pub enum CoordinatorError {
+    /// A cell failed; its [`StepFailure`] (step, cell, particle), as the cell sent it.
+    #[error("{0}")]
+    CellFailed(String),
+    /// Every cell stopped before the step's reports were in.
+    #[error("coordinator: every cell has stopped")]
+    AllStopped,
+    /// A message could not be sent.
+    #[error("coordinator: {0}")]
+    Transport(#[from] crate::transport::TransportError),
+    /// The reports of a step (the early ones with a pipelined time step) do not come from
+    /// every cell once.
+    #[error("step {step}: the {which}reports do not cover every cell once")]
+    IncompleteReports {
+        /// The step.
+        step: u64,
+        /// `"early "` or `""`.
+        which: &'static str,
+    },
+    /// A cell has no path in the combining tree (an inconsistent tree: a bug).
+    #[error("coordinator: cell {cell} is not in the tree")]
+    NotInTree {
+        /// The cell.
+        cell: usize,
+    },
+    /// A cell reported no smoothing length for a rebuild.
+    #[error("coordinator: no smoothing length reported by cell {cell}")]
+    NoSmoothingLength {
+        /// The cell.
+        cell: usize,
+    },
+    /// The time step collapsed (NaN, or below `1e-14 t_end`).
+    #[error("time step collapsed to {dt:e} at step {step}, t = {t:e} (cell {cell})")]
+    Collapsed {
+        /// The step size.
+        dt: f64,
+        /// The step.
+        step: u64,
+        /// The time.
+        t: f64,
+        /// The cell whose candidate set it.
+        cell: usize,
+    },
+}

@@ -70,7 +70,7 @@ pub use config::{
     ReplaceWeight,
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
-pub use error::{CheckpointError, FailureKind, MpiError, StepFailure, WriterError};
+pub use error::{CheckpointError, CoordinatorError, FailureKind, MpiError, StepFailure, WriterError};
 pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
 
 use crate::coordinator::Coordinator;
@@ -90,11 +90,11 @@ pub enum RuntimeError {
     /// Bad decomposition parameters.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// A step failed, in the coordinator's words: the failing cell's [`StepFailure`] (it
-    /// names the step, cell and particle), relayed as text, or the coordinator's own (a time
-    /// step that collapsed).
+    /// The coordinator stopped the run: the failing cell's [`StepFailure`] (it names the
+    /// step, cell and particle) as relayed, or the coordinator's own failure (a time step
+    /// that collapsed, a message it could not send).
     #[error("{0}")]
-    Physics(String),
+    Coordinator(CoordinatorError),
     /// A cell of this process failed (on a rank without the coordinator: the cause of the
     /// failure, rather than a cell stopped because of one elsewhere).
     #[error("{0}")]
@@ -768,7 +768,7 @@ where
         .map_err(|_| RuntimeError::Internal("the writer thread panicked".into()))?;
     let co = match res {
         Ok(Ok(o)) => o,
-        Ok(Err(e)) => return Err(RuntimeError::Physics(e)),
+        Ok(Err(e)) => return Err(RuntimeError::Coordinator(e)),
         Err(e) => return Err(RuntimeError::Internal(format!("coordinator task: {e}"))),
     };
     if let Some(e) = w.error {

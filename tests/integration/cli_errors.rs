@@ -101,9 +101,11 @@ fn missing_file_is_a_clear_error() {
     assert!(stderr(&o).contains("no_such_scene.toml"), "{}", stderr(&o));
 }
 
-/// A run that becomes impossible mid-way (tin at 60 km/s into a wall: its time step
-/// collapses at t ≈ 3.9e-10, step ~8 900, measured) exits non-zero, names the step, cell
-/// and particle, and leaves what it had written (used.toml, the snapshots so far) intact.
+/// A run that becomes impossible mid-way (tin at 60 km/s into a wall: the first particle is
+/// squeezed beyond the Mie–Grüneisen fit's range at t ≈ 8.8e-11, step 35, measured; its time
+/// step collapsed at step ~8 900 before the wall's energy step limit) exits non-zero, names
+/// the step, cell and particle, and leaves what it had written (used.toml, the snapshots so
+/// far: one every 2e-11) intact.
 #[test]
 fn failure_mid_run_reports_step_cell_particle_and_keeps_outputs() {
     let out = scratch("midrun");
@@ -118,7 +120,7 @@ fn failure_mid_run_reports_step_cell_particle_and_keeps_outputs() {
         "--set",
         "lattice.spacing=1e-5",
         "--set",
-        "output.snapshot_every=1e-10",
+        "output.snapshot_every=2e-11",
     ]);
     assert!(!o.status.success(), "the run must fail");
     let msg = stderr(&o);

@@ -101,14 +101,18 @@ fn a_wall_inside_matter_is_refused() {
 }
 
 /// A run whose total energy drifts past `output.max_energy_drift` fails: the wall shock
-/// drifts by ~5e-5 (the barrier's integration error, which the compatible update charges to
-/// the internal energy only down to its positivity floor), so a limit of 1e-9 must trip and
-/// the default 0.05 must not.
+/// with a gas 10⁷ times colder (p = 1e-13, beyond what the wall's energy step limit can
+/// follow) meets the compatible update's positivity floor and drifts by ~9e-13 (measured), so
+/// a limit of 1e-14 must trip and the default 0.05 must not.
 #[test]
 fn an_energy_drift_above_the_limit_fails_the_run() {
-    let err = run_result("wall_shock.toml", &["output.max_energy_drift=1e-9"]).expect_err("drift 5e-5 > 1e-9");
+    let err = run_result(
+        "wall_shock.toml",
+        &["regions.0.p=1e-13", "output.max_energy_drift=1e-14"],
+    )
+    .expect_err("drift 9e-13 > 1e-14");
     assert!(format!("{err:#}").contains("max_energy_drift"), "{err:#}");
-    run_result("wall_shock.toml", &[]).expect("the default limit passes the wall shock");
+    run_result("wall_shock.toml", &["regions.0.p=1e-13"]).expect("the default limit passes the colder wall shock");
 }
 
 /// The compatible energy update (`csph_physics::stepper`, phase 5) conserves the total

@@ -4,6 +4,7 @@
 use csph_physics::Vector;
 
 use super::Coordinator;
+use crate::error::CoordinatorError;
 use crate::geometry::links_from_needs;
 use crate::message::{Message, Topology};
 use crate::transport::Transport;
@@ -11,7 +12,7 @@ use crate::transport::Transport;
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// A rebuild step's rounds: the links drawn (on `gens`, or the current generators), the
     /// rebuild counted.
-    pub(super) async fn rebuild_round(&mut self, gens: Option<Vec<Vector<D>>>) -> Result<(), String> {
+    pub(super) async fn rebuild_round(&mut self, gens: Option<Vec<Vector<D>>>) -> Result<(), CoordinatorError> {
         let gens = gens.unwrap_or_else(|| self.state.generators.clone());
         self.draw_links(&gens).await?;
         if let Some(c) = self.clock.as_mut() {
@@ -25,7 +26,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// hint; where the exact band (`reach · h_max`) exceeds the hint, or there was none,
     /// broadcasts the band and gathers the needs again. Sends each cell its links (each need
     /// within the band, with its reverse).
-    async fn draw_links(&mut self, gens: &[Vector<D>]) -> Result<(), String> {
+    async fn draw_links(&mut self, gens: &[Vector<D>]) -> Result<(), CoordinatorError> {
         let geo = self.gather(|m| matches!(m, Message::Geometry(_))).await?;
         let mut h_of = vec![f64::NAN; self.n];
         let mut hints = Vec::new();
@@ -42,7 +43,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             }
         }
         if let Some(c) = h_of.iter().position(|h| h.is_nan()) {
-            return Err(format!("coordinator: no smoothing length reported by cell {c}"));
+            return Err(CoordinatorError::NoSmoothingLength { cell: c });
         }
         let h_max = h_of.iter().cloned().fold(0.0, f64::max);
         let band = self.reach * h_max;
@@ -97,7 +98,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             let child = self
                 .tree
                 .child_towards(self.me(), c)
-                .ok_or_else(|| format!("coordinator: cell {c} is not in the tree"))?;
+                .ok_or(CoordinatorError::NotInTree { cell: c })?;
             let topo = Topology {
                 links: links.clone(),
                 peer_h: links.iter().map(|l| h_after[l.peer]).collect(),

@@ -34,6 +34,7 @@ pub use crate::report::{LoadRow, StepStat};
 
 use crate::config::DecompositionConfig;
 use crate::emulate::ActorClock;
+use crate::error::CoordinatorError;
 use crate::message::{Message, StepCommand, StepReport};
 use crate::probe::ProbeSpec;
 use crate::transport::{Envelope, Receiver, Transport};
@@ -125,14 +126,12 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         self.n
     }
 
-    fn send(&mut self, to: usize, msg: Message<D>) -> Result<(), String> {
+    fn send(&mut self, to: usize, msg: Message<D>) -> Result<(), CoordinatorError> {
         if let Some(c) = self.clock.as_mut() {
             // the message leaves after the work done so far
             c.charge();
         }
-        self.transport
-            .send(self.me(), to, msg)
-            .map_err(|e| format!("coordinator: {e}"))
+        self.transport.send(self.me(), to, msg).map_err(CoordinatorError::from)
     }
 
     fn abort(&self, why: &str) {
@@ -146,7 +145,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
 
     /// One message accepted by `want` from each of the coordinator's children in the tree,
     /// in child order.
-    async fn gather(&mut self, want: impl Fn(&Message<D>) -> bool) -> Result<Vec<Message<D>>, String> {
+    async fn gather(&mut self, want: impl Fn(&Message<D>) -> bool) -> Result<Vec<Message<D>>, CoordinatorError> {
         let kids = self.tree.children(self.me());
         let mut got: Vec<Option<Message<D>>> = kids.clone().map(|_| None).collect();
         let slot = |from: usize| kids.contains(&from).then(|| from - kids.start);
@@ -167,9 +166,9 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             if let Some(c) = self.clock.as_mut() {
                 c.resume();
             }
-            let env = env.ok_or("coordinator: every cell has stopped")?;
+            let env = env.ok_or(CoordinatorError::AllStopped)?;
             if let Message::Failed(why) = &env.msg {
-                return Err(why.clone());
+                return Err(CoordinatorError::CellFailed(why.clone()));
             }
             match slot(env.from) {
                 Some(i) if want(&env.msg) && got[i].is_none() => {
@@ -186,24 +185,24 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     }
 
     /// Sends `msg` to the coordinator's children in the tree.
-    fn send_down(&mut self, msg: &Message<D>) -> Result<(), String> {
+    fn send_down(&mut self, msg: &Message<D>) -> Result<(), CoordinatorError> {
         for c in self.tree.children(self.me()) {
             self.send(c, msg.clone())?;
         }
         Ok(())
     }
 
-    pub async fn run(mut self) -> Result<CoordOutcome<D>, String> {
+    pub async fn run(mut self) -> Result<CoordOutcome<D>, CoordinatorError> {
         match self.run_inner().await {
             Ok(o) => Ok(o),
             Err(e) => {
-                self.abort(&e);
+                self.abort(&e.to_string());
                 Err(e)
             }
         }
     }
 
-    async fn run_inner(&mut self) -> Result<CoordOutcome<D>, String> {
+    async fn run_inner(&mut self) -> Result<CoordOutcome<D>, CoordinatorError> {
         let mut stats = Vec::new();
         let mut latencies = Vec::new();
         let mut cmd = self.first_command();
@@ -227,7 +226,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 self.send(self.n + 1, Message::Done)?;
                 self.transport
                     .release_hosts(self.me())
-                    .map_err(|e| format!("coordinator: {e}"))?;
+                    .map_err(CoordinatorError::from)?;
                 break;
             }
             if cmd.rebuild {
@@ -300,7 +299,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// Sends a step command to the cells (a re-placing one to every cell directly, where it
     /// is now) and, for a checkpoint when `with_meta`, the run state to the writer (a
     /// pipelined command leaves before the state is complete: its step's reports follow).
-    fn issue(&mut self, cmd: &StepCommand<D>, with_meta: bool) -> Result<(), String> {
+    fn issue(&mut self, cmd: &StepCommand<D>, with_meta: bool) -> Result<(), CoordinatorError> {
         if let Some(c) = self.clock.as_mut() {
             // the commands leave after the decision's CPU time
             let before = c.now();
@@ -320,7 +319,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                     }
                     self.transport
                         .send_to_rank(self.me(), c, rank, Message::Step(cmd.clone()))
-                        .map_err(|e| format!("coordinator: {e}"))?;
+                        .map_err(CoordinatorError::from)?;
                 }
             }
             None => self.send_down(&Message::Step(cmd.clone()))?,
@@ -332,7 +331,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     }
 
     /// The run state for a checkpoint taken before `cmd`, to the writer.
-    fn send_checkpoint_meta(&mut self, cmd: &StepCommand<D>) -> Result<(), String> {
+    fn send_checkpoint_meta(&mut self, cmd: &StepCommand<D>) -> Result<(), CoordinatorError> {
         let mut st = self.state.clone();
         let mut next = cmd.clone();
         next.checkpoint = false;
@@ -344,7 +343,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     }
 
     /// The end-of-step reports of every cell, in cell order.
-    async fn gather_reports(&mut self, step: u64) -> Result<Vec<StepReport<D>>, String> {
+    async fn gather_reports(&mut self, step: u64) -> Result<Vec<StepReport<D>>, CoordinatorError> {
         let mut reports: Vec<StepReport<D>> = self
             .gather(|m| matches!(m, Message::Reports(r) if r.first().is_some_and(|r| r.step == step)))
             .await?
@@ -354,7 +353,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         // cell order, whatever the tree
         reports.sort_unstable_by_key(|r| r.cell);
         if reports.len() != self.n || reports.iter().enumerate().any(|(c, r)| r.cell as usize != c) {
-            return Err(format!("step {step}: the reports do not cover every cell once"));
+            return Err(CoordinatorError::IncompleteReports { step, which: "" });
         }
         Ok(reports)
     }

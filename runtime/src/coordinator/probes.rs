@@ -2,13 +2,14 @@
 //! records sent to the writer.
 
 use super::Coordinator;
+use crate::error::CoordinatorError;
 use crate::message::{Message, StepReport};
 use crate::probe::ProbeSample;
 use crate::transport::Transport;
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// Sends a resumed run's probe records so far to the writer, before any new one.
-    pub(super) fn resend_probe_rows(&mut self) -> Result<(), String> {
+    pub(super) fn resend_probe_rows(&mut self) -> Result<(), CoordinatorError> {
         let old: Vec<(u32, Vec<f64>)> = self
             .state
             .probe_rows
@@ -34,7 +35,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
 
     /// Keeps, for every due probe, the best of the cells' candidates (in cell order: nearest
     /// the point, ties to the lower id) and sends the new records to the writer.
-    pub(super) fn record_probes(&mut self, reports: &[StepReport<D>]) -> Result<(), String> {
+    pub(super) fn record_probes(&mut self, reports: &[StepReport<D>]) -> Result<(), CoordinatorError> {
         if self.probes.is_empty() || reports.iter().all(|r| r.probes.is_empty()) {
             return Ok(());
         }

@@ -10,6 +10,7 @@ use csph_physics::stepper::FRAMES_ALL;
 
 use super::Coordinator;
 use crate::config::LateRebuild;
+use crate::error::CoordinatorError;
 use crate::message::{EarlyReport, Message, StepCommand, StepReport};
 use crate::timeline;
 use crate::transport::Transport;
@@ -60,7 +61,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         &mut self,
         cmd: &StepCommand<D>,
         last_reports: &[StepReport<D>],
-    ) -> Result<StepCommand<D>, String> {
+    ) -> Result<StepCommand<D>, CoordinatorError> {
         let step = cmd.step;
         let mut early: Vec<EarlyReport> = self
             .gather(|m| matches!(m, Message::Early(e) if e.step == step))
@@ -70,7 +71,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             .collect();
         early.sort_unstable_by_key(|e| e.cell);
         if early.len() != self.n || early.iter().enumerate().any(|(c, e)| e.cell as usize != c) {
-            return Err(format!("step {step}: the early reports do not cover every cell once"));
+            return Err(CoordinatorError::IncompleteReports { step, which: "early " });
         }
         let stale = !cmd.rebuild && early.iter().fold(0, |m, e| m | e.stale) == FRAMES_ALL;
         // the generators of this step, for its redo (the decision may move them)
@@ -90,7 +91,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         &mut self,
         votes: impl Iterator<Item = (f64, u8, u8)>,
         reports: &[StepReport<D>],
-    ) -> Result<StepCommand<D>, String> {
+    ) -> Result<StepCommand<D>, CoordinatorError> {
         let (mut dt_cand, mut limiter, mut failing, mut failing2) = (f64::INFINITY, 0, 0u8, 0u8);
         for (c, (dt, rebuild, rebuild2)) in votes.enumerate() {
             if dt < dt_cand {
@@ -119,7 +120,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         any_rebuild: bool,
         any_late: bool,
         reports: &[StepReport<D>],
-    ) -> Result<StepCommand<D>, String> {
+    ) -> Result<StepCommand<D>, CoordinatorError> {
         let mut cmd = StepCommand {
             snapshot: self.snapshot_due(),
             ..plain_command(self.state.step + 1)
@@ -176,15 +177,17 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
 
     /// The next step's size: the smallest candidate `dt_cand`, shortened to end on the end
     /// time and on the next snapshot; an error when it collapses (cell `limiter` set it).
-    fn step_size(&self, dt_cand: f64, limiter: usize) -> Result<f64, String> {
+    fn step_size(&self, dt_cand: f64, limiter: usize) -> Result<f64, CoordinatorError> {
         let s = &self.state;
         let (t, t_end) = (s.t, self.t_end);
         let dt = timeline::step_size(t, dt_cand, t_end, s.next_out);
         if timeline::collapsed(dt, t_end) {
-            return Err(format!(
-                "time step collapsed to {dt:e} at step {}, t = {t:e} (cell {limiter})",
-                s.step
-            ));
+            return Err(CoordinatorError::Collapsed {
+                dt,
+                step: s.step,
+                t,
+                cell: limiter,
+            });
         }
         Ok(dt)
     }
