@@ -27,7 +27,8 @@ use csph_runtime::emulate::{Emulation, EmulationReport};
 use csph_runtime::message::TraceEvent;
 use csph_runtime::probe::ProbeSpec;
 use csph_runtime::{
-    Checkpoint, DecompositionConfig, Distribution, LoadRow, MergedFrame, OutputSink, RunSpec, Start, StepStat,
+    Checkpoint, DecompositionConfig, Distribution, LoadRow, MergedFrame, OutputSink, RunSpec, SinkError, Start,
+    StepStat,
 };
 
 use crate::driver::snapshot::pad;
@@ -259,25 +260,24 @@ fn probe_specs<const D: usize>(scene: &crate::scene::schema::Scene, parts: &Part
 }
 
 impl<const D: usize> OutputSink<D> for SceneSink {
-    fn snapshot(&mut self, k: usize, frame: &MergedFrame<D>) -> Result<(), String> {
+    fn snapshot(&mut self, k: usize, frame: &MergedFrame<D>) -> Result<(), SinkError> {
         let snap = snapshot_of_frame(frame);
         let name = format!("snap_{k:05}.vtu");
-        output::vtk::write_vtu(self.dir.path(&name), &snap).map_err(|e| e.to_string())?;
-        self.series.add(snap.time, &name).map_err(|e| e.to_string())?;
+        output::vtk::write_vtu(self.dir.path(&name), &snap)?;
+        self.series.add(snap.time, &name)?;
         if self.profiles {
-            output::csv::write_profile_csv(self.dir.path(format!("profile_{k:05}.csv")), &snap)
-                .map_err(|e| e.to_string())?;
+            output::csv::write_profile_csv(self.dir.path(format!("profile_{k:05}.csv")), &snap)?;
         }
         Ok(())
     }
 
-    fn probe_row(&mut self, probe: usize, row: &[f64]) -> Result<(), String> {
+    fn probe_row(&mut self, probe: usize, row: &[f64]) -> Result<(), SinkError> {
         self.probes.push_row(probe, row);
         Ok(())
     }
 
-    fn finish(&mut self) -> Result<(), String> {
-        self.probes.write(&self.dir).map_err(|e| format!("probes: {e}"))
+    fn finish(&mut self) -> Result<(), SinkError> {
+        self.probes.write(&self.dir).map_err(|e| format!("probes: {e}").into())
     }
 }
 

@@ -71,7 +71,7 @@ pub use config::{
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use error::{CheckpointError, CoordinatorError, FailureKind, MpiError, StepFailure, WriterError};
-pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink};
+pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink, SinkError};
 
 use crate::coordinator::Coordinator;
 use crate::emulate::{Clocks, Emulation, EmulationReport};

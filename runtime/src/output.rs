@@ -27,17 +27,20 @@ pub struct MergedFrame<const D: usize> {
     pub cell: Vec<u32>,
 }
 
-/// Receives snapshots on the writer thread (never on a compute actor). A sink's error is in
-/// its own words (the writer names the snapshot or probe it failed on, [`WriterError`]).
+/// A sink's own error (whatever type its writers use); the writer names the snapshot or probe
+/// it failed on ([`WriterError`]).
+pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Receives snapshots on the writer thread (never on a compute actor).
 pub trait OutputSink<const D: usize>: Send + 'static {
     /// Snapshot number `index`.
-    fn snapshot(&mut self, index: usize, frame: &MergedFrame<D>) -> Result<(), String>;
+    fn snapshot(&mut self, index: usize, frame: &MergedFrame<D>) -> Result<(), SinkError>;
     /// A new record `[t, values…]` of probe `probe` ([`crate::probe`]).
-    fn probe_row(&mut self, _probe: usize, _row: &[f64]) -> Result<(), String> {
+    fn probe_row(&mut self, _probe: usize, _row: &[f64]) -> Result<(), SinkError> {
         Ok(())
     }
     /// The writer stops (the run ended, or failed: what was recorded so far is kept).
-    fn finish(&mut self) -> Result<(), String> {
+    fn finish(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
 }
@@ -46,7 +49,7 @@ pub trait OutputSink<const D: usize>: Send + 'static {
 pub struct NoOutput;
 
 impl<const D: usize> OutputSink<D> for NoOutput {
-    fn snapshot(&mut self, _: usize, _: &MergedFrame<D>) -> Result<(), String> {
+    fn snapshot(&mut self, _: usize, _: &MergedFrame<D>) -> Result<(), SinkError> {
         Ok(())
     }
 }
@@ -419,7 +422,13 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
                         FramePurpose::Snapshot(k) => {
                             let m = merge(all, &domain);
                             if let Err(e) = sink.snapshot(k, &m) {
-                                note(&mut out, WriterError::Snapshot { index: k, why: e });
+                                note(
+                                    &mut out,
+                                    WriterError::Snapshot {
+                                        index: k,
+                                        why: e.to_string(),
+                                    },
+                                );
                             }
                         }
                         FramePurpose::Final => {
@@ -439,7 +448,13 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             Message::ProbeRows(rows) => {
                 for (k, row) in rows {
                     if let Err(e) = sink.probe_row(k as usize, &row) {
-                        note(&mut out, WriterError::Probe { probe: k, why: e });
+                        note(
+                            &mut out,
+                            WriterError::Probe {
+                                probe: k,
+                                why: e.to_string(),
+                            },
+                        );
                     }
                 }
             }
@@ -486,7 +501,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
         }
     }
     if let Err(e) = sink.finish() {
-        note(&mut out, WriterError::Finish(e));
+        note(&mut out, WriterError::Finish(e.to_string()));
     }
     out.traces = traces.into_iter().map(|t| t.unwrap_or_default()).collect();
     out
