@@ -225,15 +225,20 @@ impl Wall {
 mod tests {
     use super::*;
 
-    #[test]
-    fn approach_limits_the_step_and_crossing_is_detected() {
-        let w = Wall {
+    /// A wall below x = 0 with range 0.1 and strength 1.
+    fn wall_at_zero() -> Wall {
+        Wall {
             axis: 0,
             side: WallSide::Min,
             position: 0.0,
             range: 0.1,
             strength: 1.0,
-        };
+        }
+    }
+
+    #[test]
+    fn approach_limits_the_step_and_crossing_is_detected() {
+        let w = wall_at_zero();
         let x = Vector::<1>::new(1.0);
         // moving away or at rest: no limit outside the range
         assert_eq!(w.max_dt(&x, &Vector::<1>::new(1.0), 1.0), f64::INFINITY);
@@ -251,13 +256,7 @@ mod tests {
 
     #[test]
     fn a_cold_particle_in_the_barrier_takes_steps_its_energy_can_absorb() {
-        let w = Wall {
-            axis: 0,
-            side: WallSide::Min,
-            position: 0.0,
-            range: 0.1,
-            strength: 1.0,
-        };
+        let w = wall_at_zero();
         let x = Vector::<1>::new(0.05);
         // at rest, outside any approach: ω² = 4 A/(d0 d) (d0/d)⁴ = 4/(0.1·0.05)·16
         let omega = (4.0 / (0.1 * 0.05) * 16.0f64).sqrt();

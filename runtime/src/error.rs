@@ -221,7 +221,7 @@ pub enum CheckpointError {
     Encode(bincode::error::EncodeError),
     /// Writing the file failed (the atomic write's error, which names the file).
     #[error("{0}")]
-    Write(String),
+    Write(crate::output::WriteError),
 }
 
 /// What stopped the writer from recording the run.
@@ -399,12 +399,12 @@ pub enum CoordinatorError {
     Transport(#[from] crate::transport::TransportError),
     /// The reports of a step (the early ones with a pipelined time step) do not come from
     /// every cell once.
-    #[error("step {step}: the {which}reports do not cover every cell once")]
+    #[error("step {step}: the {}reports do not cover every cell once", if *early { "early " } else { "" })]
     IncompleteReports {
         /// The step.
         step: u64,
-        /// `"early "` or `""`.
-        which: &'static str,
+        /// Whether these were the early reports.
+        early: bool,
     },
     /// A cell has no path in the combining tree (an inconsistent tree: a bug).
     #[error("coordinator: cell {cell} is not in the tree")]

@@ -99,7 +99,7 @@ impl<const D: usize> Checkpoint<D> {
     pub fn write(&self, path: &Path) -> Result<(), CheckpointError> {
         let bytes =
             bincode::serde::encode_to_vec(self, bincode::config::standard()).map_err(CheckpointError::Encode)?;
-        write_atomic(path, &bytes).map_err(|e| CheckpointError::Write(e.to_string()))
+        write_atomic(path, &bytes).map_err(CheckpointError::Write)
     }
 
     /// The format version and the scene fingerprint at the start of a checkpoint file,

@@ -353,7 +353,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         // cell order, whatever the tree
         reports.sort_unstable_by_key(|r| r.cell);
         if reports.len() != self.n || reports.iter().enumerate().any(|(c, r)| r.cell as usize != c) {
-            return Err(CoordinatorError::IncompleteReports { step, which: "" });
+            return Err(CoordinatorError::IncompleteReports { step, early: false });
         }
         Ok(reports)
     }

@@ -71,7 +71,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             .collect();
         early.sort_unstable_by_key(|e| e.cell);
         if early.len() != self.n || early.iter().enumerate().any(|(c, e)| e.cell as usize != c) {
-            return Err(CoordinatorError::IncompleteReports { step, which: "early " });
+            return Err(CoordinatorError::IncompleteReports { step, early: true });
         }
         let stale = !cmd.rebuild && early.iter().fold(0, |m, e| m | e.stale) == FRAMES_ALL;
         // the generators of this step, for its redo (the decision may move them)
