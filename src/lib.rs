@@ -62,6 +62,7 @@ pub mod models;
 pub mod output;
 pub mod parallel;
 pub mod probes;
+pub mod resume;
 pub mod run;
 pub mod scene;
 pub mod validate;

@@ -4,14 +4,21 @@
 //! `csph run SCENE --cells M --emulate-ranks P --network MODEL` runs the cells on P emulated
 //! ranks; built with `--features mpi`, `mpirun -np P csph run SCENE --cells M` runs them on
 //! P MPI ranks (rank 0 writes the outputs).
+//!
+//! Batch jobs: SIGTERM and SIGUSR1 (and `--checkpoint-signal`) make a run checkpoint at the
+//! next step boundary and exit with status 75 ("checkpointed, resume me"); a second signal
+//! exits at once. `--time-limit` does the same before a wall-clock budget runs out.
 
 use anyhow::{Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use csph::parallel::{ParallelOptions, ParallelOutcome, resume_on_rank, run_parallel_on_rank};
+use csph::driver::Checkpointed;
+use csph::parallel::{ParallelOptions, ParallelOutcome, run_parallel_on_rank};
+use csph::resume::{ResumeOptions, Resumed};
 use csph::run::{RunOptions, RunOutcome, run_loaded};
 use csph::scene::{DecompositionSpec, LoadedScene, SetArg, parse_placement};
 use csph_runtime::DecompositionConfig;
 use csph_runtime::emulate::{Emulation, NetworkModel};
+use csph_runtime::stop::{EXIT_CHECKPOINTED, StopRule};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -390,6 +397,105 @@ impl DecompositionArgs {
     }
 }
 
+/// Batch-job flags of `run` and `resume`.
+#[derive(Args, Clone, Debug, Default)]
+struct BatchArgs {
+    /// Wall-clock budget of this job: checkpoint and exit with status 75 before it runs out,
+    /// with a margin measured from the step and checkpoint times. Seconds (`3600`, `90s`),
+    /// minutes or hours (`90m`, `2h`), or Slurm's `[D-]HH:MM:SS` / `MM:SS`.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
+    time_limit: Option<std::time::Duration>,
+    /// Another signal that asks for a checkpoint and a stop, besides SIGTERM and SIGUSR1
+    /// (e.g. `USR2`, `INT`, `HUP`, `XCPU` or a number).
+    #[arg(long, value_name = "SIGNAL", value_parser = parse_signal)]
+    checkpoint_signal: Option<i32>,
+}
+
+impl BatchArgs {
+    /// The stop rule, with its signal handlers installed: the first signal asks for a
+    /// checkpoint at the next step boundary, a second one exits at once (status 1).
+    fn stop_rule(&self) -> Result<StopRule> {
+        let rule = StopRule::new(self.time_limit);
+        let flag = rule.signal_flag();
+        let mut signals = vec![signal_hook::consts::SIGTERM, signal_hook::consts::SIGUSR1];
+        signals.extend(self.checkpoint_signal);
+        for sig in signals {
+            signal_hook::flag::register_conditional_shutdown(sig, 1, flag.clone())
+                .and_then(|_| signal_hook::flag::register(sig, flag.clone()))
+                .map_err(|e| anyhow::anyhow!("signal {sig}: cannot install its handler: {e}"))?;
+        }
+        Ok(rule)
+    }
+}
+
+/// A duration: seconds (`3600`, `90s`), `90m`, `2h`, or `[D-]HH:MM:SS` / `MM:SS`.
+fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
+    let bad = || format!("{s:?}: not a duration (3600, 90s, 90m, 2h, HH:MM:SS or D-HH:MM:SS)");
+    let t = s.trim();
+    let seconds = if t.contains(':') {
+        let (days, clock) = match t.split_once('-') {
+            Some((d, c)) => (d.parse::<u64>().map_err(|_| bad())?, c),
+            None => (0, t),
+        };
+        let parts: Vec<u64> = clock
+            .split(':')
+            .map(|p| p.parse::<u64>().map_err(|_| bad()))
+            .collect::<Result<_, _>>()?;
+        let hms = match parts.as_slice() {
+            [m, s] => m * 60 + s,
+            [h, m, s] => h * 3600 + m * 60 + s,
+            _ => return Err(bad()),
+        };
+        (days * 86400 + hms) as f64
+    } else {
+        let (num, unit) = match t.char_indices().find(|(_, c)| c.is_ascii_alphabetic()) {
+            Some((k, _)) => t.split_at(k),
+            None => (t, "s"),
+        };
+        let x: f64 = num.trim().parse().map_err(|_| bad())?;
+        x * match unit {
+            "s" => 1.0,
+            "m" | "min" => 60.0,
+            "h" => 3600.0,
+            "d" => 86400.0,
+            _ => return Err(bad()),
+        }
+    };
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(format!("{s:?}: a time limit must be positive"));
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
+}
+
+/// A signal by name (`USR2`, `SIGUSR2`) or number.
+fn parse_signal(s: &str) -> Result<i32, String> {
+    use signal_hook::consts as c;
+    if let Ok(n) = s.parse::<i32>() {
+        return if signal_hook::consts::FORBIDDEN.contains(&n) || n <= 0 {
+            Err(format!("signal {n} cannot be caught"))
+        } else {
+            Ok(n)
+        };
+    }
+    let name = s.trim().to_ascii_uppercase();
+    let name = name.strip_prefix("SIG").unwrap_or(&name);
+    Ok(match name {
+        "TERM" => c::SIGTERM,
+        "USR1" => c::SIGUSR1,
+        "USR2" => c::SIGUSR2,
+        "INT" => c::SIGINT,
+        "HUP" => c::SIGHUP,
+        "QUIT" => c::SIGQUIT,
+        "ALRM" => c::SIGALRM,
+        "XCPU" => c::SIGXCPU,
+        _ => {
+            return Err(format!(
+                "{s:?}: not a signal this build knows (TERM, USR1, USR2, INT, HUP, QUIT, ALRM, XCPU or a number)"
+            ));
+        }
+    })
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Benchmarks (not tests): `precision` runs Sod, Sedov 2D and Noh 2D at several
@@ -420,14 +526,35 @@ enum Command {
         overwrite: bool,
         #[command(flatten)]
         decomposition: Box<DecompositionArgs>,
+        #[command(flatten)]
+        batch: BatchArgs,
     },
-    /// Continue a parallel run from the checkpoint in DIR (written with --checkpoint-every).
+    /// Continue a run from the checkpoint in DIR (written with --checkpoint-every, on a
+    /// signal or at --time-limit), by default as it ran; on other cells, threads or ranks
+    /// the particles are decomposed afresh.
     Resume {
         /// The run's output folder.
         dir: PathBuf,
-        /// Worker threads (default: as stored).
+        /// Worker threads of the runtime (default: as stored).
         #[arg(long)]
         threads: Option<usize>,
+        /// Cells of the runtime (default: as stored; a single-cell run stays single-cell).
+        #[arg(long)]
+        cells: Option<usize>,
+        /// Continue on the single-cell driver.
+        #[arg(long, conflicts_with_all = ["cells", "emulate_ranks", "threads"])]
+        single_cell: bool,
+        /// Emulate P ranks (as for `run`).
+        #[arg(long, value_name = "P")]
+        emulate_ranks: Option<usize>,
+        /// Network of the emulated ranks (as for `run`; needs --emulate-ranks).
+        #[arg(long, value_name = "MODEL", requires = "emulate_ranks")]
+        network: Option<String>,
+        /// Steps between checkpoints (default: as stored).
+        #[arg(long, value_name = "STEPS")]
+        checkpoint_every: Option<u64>,
+        #[command(flatten)]
+        batch: BatchArgs,
     },
     /// Load and validate a scene (and build its particles) without running it.
     Check {
@@ -456,12 +583,22 @@ fn main() -> ExitCode {
         }
     };
     let result = real_main();
+    // a run stopped early with a checkpoint: its own status, and the line that says so
+    let result = match result {
+        Err(e) if e.downcast_ref::<Checkpointed>().is_some() => {
+            if csph_runtime::Distribution::from_environment().rank() == 0 {
+                eprintln!("{}", csph::scene::error::escape_controls(&format!("{e:#}")));
+            }
+            Ok(ExitCode::from(EXIT_CHECKPOINTED))
+        }
+        r => r,
+    };
     #[cfg(feature = "mpi")]
     if let Some(w) = world {
         return match result {
-            Ok(()) => {
+            Ok(code) => {
                 w.finalize();
-                ExitCode::SUCCESS
+                code
             }
             Err(e) => {
                 // one write, so that the ranks' lines do not interleave in mpirun's output
@@ -483,7 +620,7 @@ fn main() -> ExitCode {
         };
     }
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             // a user's string in the message is echoed with its control characters escaped
             eprintln!("error: {}", csph::scene::error::escape_controls(&format!("{e:#}")));
@@ -558,7 +695,7 @@ fn print_parallel(p: &ParallelOutcome) {
     }
 }
 
-fn real_main() -> Result<()> {
+fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Run {
@@ -568,17 +705,26 @@ fn real_main() -> Result<()> {
             quiet,
             overwrite,
             decomposition,
+            batch,
         } => {
-            let run = RunOptions {
+            let mut run = RunOptions {
                 out: out.clone(),
                 overrides: set,
                 progress: !quiet,
                 no_output: false,
+                checkpoint_every: 0,
+                stop: Some(batch.stop_rule()?),
             };
             let ranks = mpi_ranks();
             let emulate = decomposition.emulation()?;
             let loaded = decomposition.load(&scene, &run.overrides)?;
             let config = decomposition.config(loaded.scene.decomposition.as_ref())?;
+            run.checkpoint_every = loaded
+                .scene
+                .decomposition
+                .as_ref()
+                .and_then(|d| d.checkpoint_every)
+                .unwrap_or(0);
             // only the rank that writes looks at the folder (under MPI the others would see
             // its used.toml)
             if csph_runtime::Distribution::from_environment().rank() == 0 {
@@ -607,15 +753,45 @@ fn real_main() -> Result<()> {
                     }
                 }
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
-        Command::Bench { args } => csph::bench::run(&args),
-        Command::Resume { dir, threads } => {
-            if let Some(p) = resume_on_rank(&dir, threads, false)? {
-                print_outcome(&p.outcome, &dir);
-                print_parallel(&p);
+        Command::Bench { args } => csph::bench::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Resume {
+            dir,
+            threads,
+            cells,
+            single_cell,
+            emulate_ranks,
+            network,
+            checkpoint_every,
+            batch,
+        } => {
+            let emulate = match emulate_ranks {
+                Some(0) => bail!("--emulate-ranks 0: at least one rank is needed"),
+                Some(ranks) => Some(Emulation {
+                    ranks,
+                    network: NetworkModel::parse(network.as_deref().unwrap_or("ib-hdr"))?,
+                }),
+                None => None,
+            };
+            let opts = ResumeOptions {
+                threads,
+                cells,
+                single_cell,
+                emulate,
+                checkpoint_every,
+                stop: Some(batch.stop_rule()?),
+                no_output: false,
+            };
+            match csph::resume::resume(&dir, &opts)? {
+                Resumed::SingleCell(o) => print_outcome(&o, &dir),
+                Resumed::Parallel(p) => {
+                    print_outcome(&p.outcome, &dir);
+                    print_parallel(&p);
+                }
+                Resumed::OtherRank => {}
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
         Command::Check { scene, set } => {
             let loaded = csph::scene::load_scene(&scene, &set)?;
@@ -626,7 +802,7 @@ fn real_main() -> Result<()> {
                 n,
                 loaded.scene.dimension
             );
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

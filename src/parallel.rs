@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Result, anyhow, bail};
 use csph_physics::Vector;
 use csph_physics::cell_stepper::BoxedStepper;
 use csph_physics::diagnostics::Drift;
@@ -33,7 +33,7 @@ use csph_runtime::{
 
 use crate::driver::snapshot::pad;
 use crate::driver::{
-    Prepared, RunEnd, RunOptions, RunOutcome, Setup, StepperModels, dispatch_scene, finish, open_outputs,
+    Checkpointed, Prepared, RunEnd, RunOptions, RunOutcome, Setup, StepperModels, dispatch_scene, finish, open_outputs,
     snapshot_of_frame,
 };
 use crate::models::ModelVisitor;
@@ -98,85 +98,35 @@ pub fn run_parallel_on_rank(loaded: &LoadedScene, opts: &ParallelOptions) -> Res
     start(&setup, opts, out, None, scene_hash(&loaded.used_toml))
 }
 
-/// The fingerprint (FNV-1a, 64 bits) of a run's `used.toml` text: every checkpoint stores it,
-/// and a resume refuses a checkpoint whose fingerprint is not that of the folder's
-/// `used.toml` (the two then belong to different runs).
-pub fn scene_hash(used_toml: &str) -> u64 {
-    used_toml.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+pub use crate::driver::scene_hash;
+
+/// A parallel run that continues from a checkpoint.
+#[derive(Clone, Debug)]
+pub(crate) struct ResumeFrom {
+    /// The checkpoint.
+    pub path: PathBuf,
+    /// On the checkpoint's own decomposition (bitwise the run that wrote it), else on
+    /// `ParallelOptions::decomposition`, re-decomposed.
+    pub exact: bool,
 }
 
-/// Continues the run whose outputs (and `checkpoint.bin`) are in `dir`; `threads` overrides
-/// the worker count stored in the checkpoint.
-pub fn resume(dir: &Path, threads: Option<usize>, no_output: bool) -> Result<ParallelOutcome> {
-    resume_on_rank(dir, threads, no_output)?.ok_or_else(|| anyhow!("this MPI rank holds no coordinator"))
+/// Continues on the runtime the run whose checkpoint is `from` (its scene `loaded`, already
+/// checked to be the one that wrote it); under MPI every rank calls it, the outcome on rank 0.
+pub(crate) fn resume_parallel_on_rank(
+    loaded: &LoadedScene,
+    opts: &ParallelOptions,
+    out: Option<OutputDir>,
+    from: ResumeFrom,
+) -> Result<Option<ParallelOutcome>> {
+    let setup = Setup::new(loaded)?;
+    start(&setup, opts, out, Some(from), scene_hash(&loaded.used_toml))
 }
-
-/// [`resume`] as this process's part of an MPI job (`mpirun -np N csph resume DIR`): every
-/// rank reads the scene and the checkpoint from `dir` (a folder all ranks see), only rank 0
-/// writes; the outcome on rank 0, `None` on the others.
-pub fn resume_on_rank(dir: &Path, threads: Option<usize>, no_output: bool) -> Result<Option<ParallelOutcome>> {
-    let used = dir.join("used.toml");
-    let text =
-        std::fs::read_to_string(&used).with_context(|| format!("{}: cannot read the run's scene", used.display()))?;
-    let loaded = scene::parse_scene(&text, &used.display().to_string(), &[])?;
-    let ck = dir.join("checkpoint.bin");
-    if !ck.exists() {
-        bail!("{}: no checkpoint (run with --checkpoint-every N first)", ck.display());
-    }
-    let hash = scene_hash(&text);
-    let (version, stored) = Checkpoint::<1>::header(&ck).map_err(checkpoint_error)?;
-    if version != csph_runtime::PROTOCOL_VERSION {
-        bail!(
-            "{}: checkpoint version {version} (this build reads {})",
-            ck.display(),
-            csph_runtime::PROTOCOL_VERSION
-        );
-    }
-    if stored != hash {
-        bail!(
-            "{}: the checkpoint does not belong to {} (scene fingerprints {stored:016x} and {hash:016x}): \
-             it was written by a run of another scene, or used.toml was changed since; resume refuses \
-             to continue one run under another's scene",
-            ck.display(),
-            used.display()
-        );
-    }
-    let mut opts = ParallelOptions {
-        run: RunOptions {
-            out: dir.to_path_buf(),
-            no_output,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    if let Some(t) = threads {
-        if t == 0 || t > csph_runtime::MAX_THREADS {
-            bail!(
-                "--threads {t}: must be in 1..={} (each worker is an OS thread)",
-                csph_runtime::MAX_THREADS
-            );
-        }
-        opts.decomposition.threads = t;
-    }
-    let root = Distribution::from_environment().rank() == 0;
-    let out = if no_output || !root {
-        None
-    } else {
-        Some(OutputDir::create(dir)?)
-    };
-    let setup = Setup::new(&loaded)?;
-    start(&setup, &opts, out, Some((ck, threads)), hash)
-}
-
-type ResumeFrom = Option<(PathBuf, Option<usize>)>;
 
 fn start(
     setup: &Setup<'_>,
     opts: &ParallelOptions,
     out: Option<OutputDir>,
-    resume: ResumeFrom,
+    resume: Option<ResumeFrom>,
     scene_hash: u64,
 ) -> Result<Option<ParallelOutcome>> {
     let ctx = Ctx {
@@ -194,7 +144,7 @@ struct Ctx<'a> {
     setup: &'a Setup<'a>,
     opts: &'a ParallelOptions,
     out: Option<OutputDir>,
-    resume: ResumeFrom,
+    resume: Option<ResumeFrom>,
     /// [`scene_hash`] of the run's `used.toml`.
     scene_hash: u64,
 }
@@ -282,7 +232,7 @@ impl<const D: usize> OutputSink<D> for SceneSink {
 }
 
 /// The index `k` of a snapshot file `snap_k.vtu`.
-fn snapshot_index(file: &str) -> Option<usize> {
+pub(crate) fn snapshot_index(file: &str) -> Option<usize> {
     file.strip_prefix("snap_")?.strip_suffix(".vtu")?.parse().ok()
 }
 
@@ -323,14 +273,17 @@ fn simulate_boxed<const D: usize>(
     // snapshots the run wrote before its checkpoint (a resumed run's series lists them too)
     let mut snapshots_before = 0;
     let (start, decomposition) = match &ctx.resume {
-        Some((path, threads)) => {
-            let ck = Checkpoint::<D>::read(path).map_err(checkpoint_error)?;
-            let mut cfg = ck.config.clone();
-            if let Some(t) = threads {
-                cfg.threads = *t;
-            }
+        Some(from) => {
+            let ck = Checkpoint::<D>::read(&from.path).map_err(checkpoint_error)?;
             snapshots_before = ck.state.n_out;
-            (Start::Resume(Box::new(ck)), cfg)
+            if from.exact {
+                let mut cfg = ck.config.clone();
+                cfg.threads = ctx.opts.decomposition.threads;
+                cfg.checkpoint_every = ctx.opts.decomposition.checkpoint_every;
+                (Start::Resume(Box::new(ck)), cfg)
+            } else {
+                (Start::Continue(Box::new(ck)), ctx.opts.decomposition.clone())
+            }
         }
         None => (Start::Fresh(parts), ctx.opts.decomposition.clone()),
     };
@@ -343,9 +296,10 @@ fn simulate_boxed<const D: usize>(
         checkpoint_path: ctx
             .out
             .as_ref()
-            .filter(|_| decomposition.checkpoint_every > 0)
+            .filter(|_| decomposition.checkpoint_every > 0 || ctx.opts.run.stop.is_some())
             .map(|d| d.path("checkpoint.bin")),
         probes: probe_specs,
+        stop: ctx.opts.run.stop.clone(),
     };
     let sink: Box<dyn OutputSink<D>> = match &ctx.out {
         Some(dir) => Box::new(SceneSink {
@@ -387,6 +341,19 @@ fn simulate_boxed<const D: usize>(
         tracing::info!(rank = distribution.rank(), "this rank's cells finished");
         return Ok(None);
     };
+    if let Some(why) = res.interrupted {
+        // the checkpoint holds the run so far (its steps, load history, probe records); the
+        // probe files were written by the sink as far as the run went
+        let dir = ctx.out.as_ref().map(|d| d.root().to_path_buf()).unwrap_or_default();
+        return Err(Checkpointed {
+            why,
+            step: res.steps,
+            time: res.time,
+            checkpoint: spec.checkpoint_path.clone().unwrap_or_default(),
+            dir,
+        }
+        .into());
+    }
 
     let compute: f64 = res.step_stats.iter().map(|s| s.compute_sum_s).sum();
     let mut extra = serde_json::Map::new();

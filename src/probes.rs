@@ -72,6 +72,25 @@ impl Probes {
         }
     }
 
+    /// Every probe's records and the time of its next one (what a checkpoint keeps).
+    pub fn state(&self) -> (Vec<Vec<Vec<f64>>>, Vec<f64>) {
+        (
+            self.tracks.iter().map(|t| t.rows.clone()).collect(),
+            self.tracks.iter().map(|t| t.next).collect(),
+        )
+    }
+
+    /// Takes up the records and next times a checkpoint kept ([`Self::state`]); the followed
+    /// particles stay those chosen by the first record.
+    pub fn restore(&mut self, rows: &[Vec<Vec<f64>>], next: &[f64]) {
+        for (k, tr) in self.tracks.iter_mut().enumerate() {
+            tr.rows = rows.get(k).cloned().unwrap_or_default();
+            if let Some(&n) = next.get(k) {
+                tr.next = n;
+            }
+        }
+    }
+
     /// Whether there is any probe.
     pub fn is_empty(&self) -> bool {
         self.tracks.is_empty()

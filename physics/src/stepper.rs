@@ -144,7 +144,7 @@ pub fn velocity_range<const D: usize>(v: &[Vector<D>]) -> (Vector<D>, Vector<D>)
 }
 
 /// Counters of the work done (for benchmarks and reports).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepperStats {
     /// Steps taken.
     pub steps: u64,
@@ -212,6 +212,43 @@ pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
     split: Option<usize>,
     /// Particles failed so far (damage).
     pub failures: u64,
+}
+
+/// What a stepper carries from one step to the next besides the particles: the reference
+/// state of its last pair-list build (from which the same list is made again), the skin
+/// test's frame and its counters. A checkpoint stores it, so that a run continued from one
+/// takes bitwise the steps the uninterrupted run takes ([`Stepper::build_state`],
+/// [`Stepper::restore`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BuildState<const D: usize> {
+    /// Positions at the last build, in store order (empty: no list, rebuild at once).
+    #[serde(with = "crate::columns")]
+    pub x: Vec<Vector<D>>,
+    /// Smoothing lengths at the last build.
+    #[serde(with = "crate::columns")]
+    pub h: Vec<f64>,
+    /// The skin test's reference velocity since the build.
+    pub frame_v: Vector<D>,
+    /// The skin test's reference displacement since the build.
+    pub frame_u: Vector<D>,
+    /// Counters.
+    pub stats: StepperStats,
+    /// Particles failed so far (damage).
+    pub failures: u64,
+}
+
+/// The smoothing length the neighbour search's cells are sized for: the bulk's (twice the
+/// median h), not the few largest h (the search treats those separately), so a blast's hot
+/// centre does not make every cell hold ~20x more candidates.
+fn cell_h(h: &[f64]) -> f64 {
+    let h_max = h.iter().cloned().fold(0.0, f64::max);
+    if h.is_empty() {
+        return h_max;
+    }
+    let mut hs = h.to_vec();
+    let mid = hs.len() / 2;
+    let (_, median, _) = hs.select_nth_unstable_by(mid, f64::total_cmp);
+    (2.0 * *median).min(h_max)
 }
 
 /// The compatible energy update of [`Stepper::kick`] keeps at least this fraction of a
@@ -413,6 +450,61 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     /// added or removed, e.g. by migration).
     pub fn invalidate(&mut self) {
         self.need_rebuild = true;
+    }
+
+    /// What the stepper carries to the next step besides the particles ([`BuildState`]).
+    pub fn build_state(&self) -> BuildState<D> {
+        let valid = !self.need_rebuild && self.split.is_none();
+        BuildState {
+            x: if valid { self.x_build.clone() } else { Vec::new() },
+            h: if valid { self.h_build.clone() } else { Vec::new() },
+            frame_v: self.frame_v,
+            frame_u: self.frame_u,
+            stats: self.stats,
+            failures: self.failures,
+        }
+    }
+
+    /// Continues from a [`BuildState`] on the particles `p` it was taken with (in the same
+    /// store order, their rates those of the last force pass): the pair list and the
+    /// periodic images are made again from the build's reference state, without sorting, so
+    /// they are the list the stepper had, and the next step is the one it would have taken.
+    /// A state without a list (or of another particle count) leaves a rebuild to the next step.
+    pub fn restore(&mut self, p: &Particles<D>, s: &BuildState<D>) -> Result<(), PhysicsError> {
+        self.stats = s.stats;
+        self.failures = s.failures;
+        self.split = None;
+        self.frame_next = None;
+        if s.x.len() != p.len() || s.h.len() != p.len() || p.is_empty() {
+            self.need_rebuild = true;
+            self.frame_v = s.frame_v;
+            return Ok(());
+        }
+        // the build's positions in the build's (= the store's) order: the cell list and the
+        // pairs of sort_and_pair's second build, made on the sorted positions
+        let mut at_build = p.clone();
+        at_build.x.clone_from(&s.x);
+        at_build.h.clone_from(&s.h);
+        let cell_size = self.reach_factor() * cell_h(&at_build.h);
+        let neighbour_err = neighbour_error(self.stats.steps);
+        let reach_factor = self.reach_factor();
+        self.cells.build(&at_build.x, cell_size).map_err(neighbour_err)?;
+        self.cells
+            .pairs(&at_build.x, &at_build.h, reach_factor, 0.0, &mut self.pairs)
+            .map_err(neighbour_error(self.stats.steps))?;
+        if self.self_images && self.domain.any_periodic() {
+            self.make_images(&at_build)?;
+        } else {
+            self.clear_images();
+        }
+        self.x_build.clone_from(&s.x);
+        self.h_build.clone_from(&s.h);
+        self.frame_v = s.frame_v;
+        self.frame_u = s.frame_u;
+        self.need_rebuild = false;
+        self.stats.pairs = self.pairs.len();
+        self.stats.halo_pairs = self.ghost_pairs.len();
+        Ok(())
     }
 
     /// State, neighbours and rates at the initial instant (before the first step).
@@ -742,19 +834,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
     fn sort_and_pair(&mut self, p: &mut Particles<D>) -> Result<(), PhysicsError> {
         let step = self.stats.steps;
         let reach_factor = self.reach_factor();
-        let h_max = p.h.iter().cloned().fold(0.0, f64::max);
-        // cells sized for the bulk (twice the median h), not for the few largest h (the
-        // neighbour search treats those separately), so a blast's hot centre does not make
-        // every cell hold ~20x more candidates
-        let h_cell = if p.is_empty() {
-            h_max
-        } else {
-            let mut hs = p.h.clone();
-            let mid = hs.len() / 2;
-            let (_, median, _) = hs.select_nth_unstable_by(mid, f64::total_cmp);
-            (2.0 * *median).min(h_max)
-        };
-        let cell_size = reach_factor * h_cell;
+        let cell_size = reach_factor * cell_h(&p.h);
         let neighbour_err = neighbour_error(step);
         if !p.is_empty() {
             // sort the particles by cell for locality, then build on the sorted positions

@@ -46,6 +46,7 @@ pub mod output;
 pub mod placement;
 pub mod probe;
 pub mod report;
+pub mod stop;
 pub mod timeline;
 pub mod transport;
 pub mod tree;
@@ -71,7 +72,7 @@ pub use config::{
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use error::{CheckpointError, CoordinatorError, FailureKind, MpiError, StepFailure, WriterError};
-pub use output::{Checkpoint, MergedFrame, NoOutput, OutputSink, SinkError};
+pub use output::{Checkpoint, CheckpointDriver, CheckpointHeader, MergedFrame, NoOutput, OutputSink, SinkError};
 
 use crate::coordinator::Coordinator;
 use crate::emulate::{Clocks, Emulation, EmulationReport};
@@ -81,8 +82,10 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
 /// particle and halo columns travel as byte strings, [`csph_physics::columns`]; 8: the
 /// coordinator state keeps the window's exchange times, for the `busy` load; 9: a checkpoint
-/// stores the fingerprint of the scene it belongs to, [`Checkpoint::scene`]).
-pub const PROTOCOL_VERSION: u32 = 9;
+/// stores the fingerprint of the scene it belongs to, [`Checkpoint::scene`]; 10: any driver
+/// writes one, [`Checkpoint::driver`], with the single-cell stepper's state and the step
+/// history).
+pub const PROTOCOL_VERSION: u32 = 10;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]
@@ -146,6 +149,9 @@ pub struct RunSpec<const D: usize> {
     pub checkpoint_path: Option<PathBuf>,
     /// Probes ([`probe`]): their records reach the sink's [`OutputSink::probe_row`].
     pub probes: Vec<probe::ProbeSpec<D>>,
+    /// When to stop early with a checkpoint ([`stop`]); the checkpoint goes to
+    /// `checkpoint_path`.
+    pub stop: Option<stop::StopRule>,
 }
 
 /// Where a run starts.
@@ -153,8 +159,13 @@ pub struct RunSpec<const D: usize> {
 pub enum Start<const D: usize> {
     /// From particles in box coordinates (state phase not needed).
     Fresh(Particles<D>),
-    /// From a checkpoint.
+    /// From a checkpoint, on its decomposition (its cells, generators and store orders):
+    /// bitwise the run that wrote it.
     Resume(Box<Checkpoint<D>>),
+    /// From a checkpoint of any decomposition (or of the single-cell driver), on this run's:
+    /// the particles are gathered, ordered by id and decomposed afresh; the run state
+    /// carries over ([`CoordinatorState::continued`]).
+    Continue(Box<Checkpoint<D>>),
 }
 
 /// Median and maximum of latency samples, seconds.
@@ -225,6 +236,8 @@ pub struct RunResult<const D: usize> {
     pub rank_of: Vec<usize>,
     /// Virtual-time figures of an emulated run.
     pub emulation: Option<EmulationReport>,
+    /// Why the run stopped before its end with a checkpoint (`None`: it reached its end).
+    pub interrupted: Option<stop::Interrupt>,
 }
 
 /// Where the cells run.
@@ -261,6 +274,16 @@ impl Distribution {
             #[cfg(feature = "mpi")]
             Distribution::Mpi(_) => true,
             _ => false,
+        }
+    }
+
+    /// Ranks of the distribution (MPI ranks, emulated ranks; 1 in one process).
+    pub fn ranks(&self) -> usize {
+        match self {
+            #[cfg(feature = "mpi")]
+            Distribution::Mpi(w) => w.size(),
+            Distribution::Emulated(e) => e.ranks,
+            Distribution::Local => 1,
         }
     }
 
@@ -365,43 +388,16 @@ pub fn run_distributed_boxed<const D: usize>(
     let n = cfg.cells;
     // cells' particles and the coordinator's starting state
     let (cell_parts, state): (Vec<Particles<D>>, CoordinatorState<D>) = match start {
-        Start::Fresh(mut all) => {
+        Start::Fresh(all) => {
             cfg.validate(all.len())?;
-            for x in all.x.iter_mut() {
-                domain.wrap(x);
-            }
-            let mut lo = Vector::<D>::repeat(f64::INFINITY);
-            let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
-            for x in &all.x {
-                lo = lo.inf(x);
-                hi = hi.sup(x);
-            }
-            // periodic axes (every axis with the `domain` placement): the lattice spans the
-            // whole box
-            for a in 0..D {
-                if domain.periodic[a] || cfg.placement == Placement::Domain {
-                    lo[a] = domain.min[a];
-                    hi[a] = domain.max[a];
-                }
-            }
-            let gens = match cfg.placement {
-                Placement::Counts => geometry::count_balanced_generators(&all.x, n),
-                p => geometry::initial_generators(p, n, &lo, &hi),
-            };
-            let assign = geometry::assign_initial(&all.x, &gens, &domain);
-            let grad = all.grad.is_some() || grads;
-            let mut parts: Vec<Particles<D>> = (0..n).map(|_| Particles::new(grad)).collect();
-            let mut batches: Vec<ParticleBatch<D>> = vec![ParticleBatch::default(); n];
-            for (i, (c, x)) in assign.iter().enumerate() {
-                let b = &mut batches[*c];
-                b.push_from(&all, i, &Vector::zeros(), None);
-                let last = b.len() - 1;
-                b.x[last] = *x;
-            }
-            for (c, b) in batches.iter().enumerate() {
-                parts[c] = b.to_particles(grad);
-            }
+            let (parts, gens) = decompose(all, cfg, &domain, grads);
             (parts, CoordinatorState::new(gens))
+        }
+        Start::Continue(ck) => {
+            let all = ck.gathered(grads);
+            cfg.validate(all.len())?;
+            let (parts, gens) = decompose(all, cfg, &domain, grads);
+            (parts, ck.state.continued(gens))
         }
         Start::Resume(ck) => {
             if ck.cells.len() != n {
@@ -539,6 +535,48 @@ pub fn run_distributed_boxed<const D: usize>(
     }
 }
 
+/// The cells' particles and generators of a run that starts from the particles `all` (box
+/// coordinates), placed by `cfg.placement` and assigned to the nearest generator.
+fn decompose<const D: usize>(
+    mut all: Particles<D>,
+    cfg: &DecompositionConfig,
+    domain: &Domain<D>,
+    grads: bool,
+) -> (Vec<Particles<D>>, Vec<Vector<D>>) {
+    let n = cfg.cells;
+    for x in all.x.iter_mut() {
+        domain.wrap(x);
+    }
+    let mut lo = Vector::<D>::repeat(f64::INFINITY);
+    let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
+    for x in &all.x {
+        lo = lo.inf(x);
+        hi = hi.sup(x);
+    }
+    // periodic axes (every axis with the `domain` placement): the lattice spans the whole box
+    for a in 0..D {
+        if domain.periodic[a] || cfg.placement == Placement::Domain {
+            lo[a] = domain.min[a];
+            hi[a] = domain.max[a];
+        }
+    }
+    let gens = match cfg.placement {
+        Placement::Counts => geometry::count_balanced_generators(&all.x, n),
+        p => geometry::initial_generators(p, n, &lo, &hi),
+    };
+    let assign = geometry::assign_initial(&all.x, &gens, domain);
+    let grad = all.grad.is_some() || grads;
+    let mut batches: Vec<ParticleBatch<D>> = vec![ParticleBatch::default(); n];
+    for (i, (c, x)) in assign.iter().enumerate() {
+        let b = &mut batches[*c];
+        b.push_from(&all, i, &Vector::zeros(), None);
+        let last = b.len() - 1;
+        b.x[last] = *x;
+    }
+    let parts = batches.iter().map(|b| b.to_particles(grad)).collect();
+    (parts, gens)
+}
+
 /// The host of a rank (MPI): the channel on which cells that move here arrive, and the
 /// receivers of the cells that are elsewhere now.
 #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
@@ -623,12 +661,12 @@ where
         .map_err(|e| RuntimeError::Internal(format!("cannot start {} worker threads: {e}", cfg.threads)))?;
     let writer = match writer_rx {
         Some(writer_rx) => {
-            let (ckpt, cfg_w) = (spec.checkpoint_path.clone(), cfg.clone());
+            let (ckpt, cfg_w, rule) = (spec.checkpoint_path.clone(), cfg.clone(), spec.stop.clone());
             Some(
                 std::thread::Builder::new()
                     .name("csph-writer".into())
                     .spawn(move || {
-                        output::writer_loop::<D, _>(n, writer_rx, sink, ckpt, cfg_w, domain, scene_fingerprint)
+                        output::writer_loop::<D, _>(n, writer_rx, sink, ckpt, cfg_w, domain, scene_fingerprint, rule)
                     })
                     .map_err(|e| RuntimeError::Internal(format!("cannot start the writer: {e}")))?,
             )
@@ -636,6 +674,7 @@ where
         None => None,
     };
     let epoch = Instant::now();
+    let wall_before = state.wall_s;
     let t_now = state.t;
     let gens0 = state.generators.clone();
     let probes = Arc::new(spec.probes.clone());
@@ -653,6 +692,7 @@ where
             spec.probes.clone(),
         );
         c.pipelined = pipelined;
+        c.stop = spec.stop.clone();
         c
     });
     let trace_steps = cfg.trace_steps;
@@ -752,7 +792,8 @@ where
         let delays = probe.await.unwrap_or_default();
         (res, cell_error, delays)
     });
-    let wall_s = epoch.elapsed().as_secs_f64();
+    // over every job of the run (a resumed run's state holds the jobs' before)
+    let wall_s = wall_before + epoch.elapsed().as_secs_f64();
     drop(transport);
     let (res, cell_error, delays) = outcome;
     let Some(res) = res else {
@@ -790,12 +831,13 @@ where
         start_totals: co.state.start_totals,
         end_totals: co.state.last_totals,
         load_rows: co.state.load_rows.clone(),
-        step_stats: co.stats,
+        step_stats: co.state.step_stats.clone(),
         traces: w.traces,
         probe_delay: Latency::of(delays),
         command_latency: Latency::of(co.latencies),
         generators: co.state.generators,
         rank_of,
         emulation: clocks.map(|c| c.report()),
+        interrupted: co.interrupted,
     }))
 }

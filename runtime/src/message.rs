@@ -658,6 +658,13 @@ pub struct CoordinatorState<const D: usize> {
     /// `config.balance_trigger`, whose windows do not fall on multiples of K.
     #[serde(default)]
     pub window_start: u64,
+    /// The numbers of every step so far (a resumed run's `steps.csv` continues them).
+    #[serde(default)]
+    pub step_stats: Vec<crate::report::StepStat>,
+    /// Wall seconds the run took so far, over every job it ran in (a resumed run's
+    /// throughput counts them all).
+    #[serde(default)]
+    pub wall_s: f64,
 }
 
 impl<const D: usize> CoordinatorState<D> {
@@ -692,6 +699,72 @@ impl<const D: usize> CoordinatorState<D> {
             probe_rows: Vec::new(),
             balance_prev: Vec::new(),
             window_start: 0,
+            step_stats: Vec::new(),
+            wall_s: 0.0,
+        }
+    }
+
+    /// This state continued on another decomposition, whose cells start at `generators`:
+    /// the timeline (time, step, snapshots, the next step's size), the start totals, the
+    /// probe records and the histories carry over; what belongs to the old cells (links,
+    /// accumulators of the balancing window, a pending move) starts afresh, with a
+    /// balancing window that opens now. The next step rebuilds on the new generators.
+    pub fn continued(&self, generators: Vec<Vector<D>>) -> Self {
+        let mut s = CoordinatorState::new(generators.clone());
+        s.t = self.t;
+        s.step = self.step;
+        s.next_out = self.next_out;
+        s.n_out = self.n_out;
+        s.start_totals = self.start_totals;
+        s.last_totals = self.last_totals;
+        s.load_rows = self.load_rows.clone();
+        s.rebuilds = self.rebuilds;
+        s.redos = self.redos;
+        s.band_rounds = self.band_rounds;
+        s.late_rebuilds = self.late_rebuilds;
+        s.h_max = self.h_max;
+        s.frame_velocity = self.frame_velocity;
+        s.probe_next = self.probe_next.clone();
+        s.probe_rows = self.probe_rows.clone();
+        s.window_start = self.step;
+        s.step_stats = self.step_stats.clone();
+        s.wall_s = self.wall_s;
+        s.next = self.next.as_ref().map(|c| StepCommand {
+            rebuild: true,
+            generators: Some(generators),
+            snapshot: None,
+            checkpoint: false,
+            stop: false,
+            placement: None,
+            probe: !self.probe_next.is_empty(),
+            redo: None,
+            band_hint: None,
+            late: false,
+            ..c.clone()
+        });
+        s
+    }
+}
+
+impl<const D: usize> StepCommand<D> {
+    /// The command of step `step` (of size `dt`) with which a run continues from a
+    /// checkpoint of the single-cell driver: a rebuild, totals and probe samples wanted.
+    pub fn continuing(step: u64, dt: f64, probes: bool) -> Self {
+        StepCommand {
+            step,
+            dt,
+            rebuild: true,
+            generators: None,
+            snapshot: None,
+            checkpoint: false,
+            want_totals: true,
+            stop: false,
+            placement: None,
+            probe: probes,
+            redo: None,
+            band_hint: None,
+            frame_velocity: None,
+            late: false,
         }
     }
 }

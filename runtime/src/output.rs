@@ -6,6 +6,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use csph_physics::boundary::Domain;
+use csph_physics::stepper::BuildState;
+use csph_physics::store::Particles;
 use serde::{Deserialize, Serialize};
 
 use crate::config::DecompositionConfig;
@@ -54,6 +56,30 @@ impl<const D: usize> OutputSink<D> for NoOutput {
     }
 }
 
+/// Which driver wrote a checkpoint (any driver reads any: a resume re-decomposes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CheckpointDriver {
+    /// The single-cell driver: one cell, with its stepper's state
+    /// ([`Checkpoint::stepper`]).
+    SingleCell,
+    /// The runtime: one batch per cell, in the cells' store orders.
+    Runtime,
+}
+
+/// What opens a checkpoint file, read without decoding the particles (whatever the
+/// dimension): enough to choose how to resume.
+#[derive(Clone, Debug)]
+pub struct CheckpointHeader {
+    /// Format version.
+    pub version: u32,
+    /// Scene fingerprint.
+    pub scene: u64,
+    /// The driver that wrote it.
+    pub driver: CheckpointDriver,
+    /// Its decomposition (cells, threads, ...).
+    pub config: DecompositionConfig,
+}
+
 /// The whole run state at a step boundary.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Checkpoint<const D: usize> {
@@ -62,6 +88,8 @@ pub struct Checkpoint<const D: usize> {
     /// Fingerprint of the scene of the run that wrote it (the `scene_fingerprint` of
     /// [`crate::run_distributed`]): a resume compares it with the scene it is given.
     pub scene: u64,
+    /// The driver that wrote it.
+    pub driver: CheckpointDriver,
     /// Decomposition parameters of the run.
     pub config: DecompositionConfig,
     /// Coordinator state (time, step, generators, next command, ...).
@@ -70,6 +98,9 @@ pub struct Checkpoint<const D: usize> {
     pub cells: Vec<ParticleBatch<D>>,
     /// Each cell's pair-list rebuild count.
     pub rebuilds: Vec<u64>,
+    /// The single-cell driver's stepper state (its last pair-list build): a checkpoint of
+    /// that driver holds one cell, and continues bitwise from it; `None` for the runtime's.
+    pub stepper: Option<BuildState<D>>,
 }
 
 impl<const D: usize> Checkpoint<D> {
@@ -102,10 +133,58 @@ impl<const D: usize> Checkpoint<D> {
         write_atomic(path, &bytes).map_err(CheckpointError::Write)
     }
 
+    /// Every cell's particles in one store, ordered by particle id: the same store whatever
+    /// the decomposition that wrote the checkpoint (`with_gradients`: the store carries the
+    /// gradient fields).
+    pub fn gathered(&self, with_gradients: bool) -> Particles<D> {
+        let mut all = ParticleBatch::default();
+        for b in &self.cells {
+            all.extend(b);
+        }
+        let mut order: Vec<usize> = (0..all.len()).collect();
+        order.sort_unstable_by_key(|&i| all.id[i]);
+        let mut p = all.to_particles(with_gradients);
+        let perm: Vec<u32> = order.iter().map(|&i| i as u32).collect();
+        p.permute(&perm);
+        p
+    }
+
+    /// Total particles over the cells.
+    pub fn particles(&self) -> usize {
+        self.cells.iter().map(|b| b.len()).sum()
+    }
+
     /// The format version and the scene fingerprint at the start of a checkpoint file,
     /// without decoding the rest (whatever its dimension).
     pub fn header(path: &Path) -> Result<(u32, u64), CheckpointError> {
         header_of(path, &read_file(path)?)
+    }
+
+    /// The fields that open a checkpoint file of this build's format version ([`CheckpointHeader`]);
+    /// another version is an error.
+    pub fn peek(path: &Path) -> Result<CheckpointHeader, CheckpointError> {
+        let bytes = read_file(path)?;
+        let (version, _) = header_of(path, &bytes)?;
+        if version != crate::PROTOCOL_VERSION {
+            return Err(CheckpointError::Version {
+                path: path.to_path_buf(),
+                found: version,
+            });
+        }
+        type Head = (u32, u64, CheckpointDriver, DecompositionConfig);
+        let ((version, scene, driver, config), _): (Head, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).map_err(|e| {
+                CheckpointError::Header {
+                    path: path.to_path_buf(),
+                    why: decode_error_words(&e, bytes.len()),
+                }
+            })?;
+        Ok(CheckpointHeader {
+            version,
+            scene,
+            driver,
+            config,
+        })
     }
 }
 
@@ -386,6 +465,7 @@ pub(crate) struct WriterOutcome<const D: usize> {
 }
 
 /// The writer actor (an OS thread): assembles frames, calls the sink, writes checkpoints.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
     n: usize,
     mut rx: R,
@@ -394,6 +474,7 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
     config: DecompositionConfig,
     domain: Domain<D>,
     scene: u64,
+    stop: Option<crate::stop::StopRule>,
 ) -> WriterOutcome<D> {
     let mut frames: HashMap<(FramePurpose, u64), Vec<Option<Frame<D>>>> = HashMap::new();
     let mut metas: HashMap<u64, CoordinatorState<D>> = HashMap::new();
@@ -485,15 +566,23 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
             let ck = Checkpoint {
                 version: crate::PROTOCOL_VERSION,
                 scene,
+                driver: CheckpointDriver::Runtime,
                 config: config.clone(),
                 state,
                 rebuilds: fr.iter().map(|f| f.rebuilds).collect(),
                 cells: fr.into_iter().map(|f| f.particles).collect(),
+                stepper: None,
             };
-            if let Some(p) = &checkpoint_path
-                && let Err(e) = ck.write(p)
-            {
-                note(&mut out, WriterError::Checkpoint(e));
+            if let Some(p) = &checkpoint_path {
+                let t0 = std::time::Instant::now();
+                match ck.write(p) {
+                    Ok(()) => {
+                        if let Some(rule) = &stop {
+                            rule.record_checkpoint(t0.elapsed().as_secs_f64());
+                        }
+                    }
+                    Err(e) => note(&mut out, WriterError::Checkpoint(e)),
+                }
             }
         }
         if done && out.final_frame.is_some() && traces.iter().all(|t| t.is_some()) {
@@ -523,10 +612,12 @@ mod tests {
         Checkpoint {
             version: crate::PROTOCOL_VERSION,
             scene,
+            driver: CheckpointDriver::Runtime,
             config: DecompositionConfig::default(),
             state: CoordinatorState::new(vec![Vector::<2>::zeros()]),
             cells: vec![ParticleBatch::default()],
             rebuilds: vec![0],
+            stepper: None,
         }
     }
 

@@ -60,6 +60,27 @@ impl Schedule {
         }
     }
 
+    /// A schedule taken up where a checkpoint left it: the next snapshot at `next_out`, with
+    /// `n_out` written before.
+    pub fn resume(t_end: f64, every: f64, next_out: f64, n_out: usize) -> Self {
+        Schedule {
+            t_end,
+            every,
+            next_out,
+            n_out,
+        }
+    }
+
+    /// The time of the next snapshot.
+    pub fn next_out(&self) -> f64 {
+        self.next_out
+    }
+
+    /// Snapshots decided so far.
+    pub fn snapshots(&self) -> usize {
+        self.n_out
+    }
+
     /// The index of the snapshot due at `t`, advancing to the next snapshot time; `None` when
     /// none is due.
     pub fn snapshot_due(&mut self, t: f64) -> Option<usize> {

@@ -143,6 +143,7 @@ fn check<const D: usize, K: Kernel + Send + 'static, S: PairScheme<D> + Send + '
                 halo_delay: None,
                 checkpoint_path: None,
                 probes: Vec::new(),
+                stop: None,
             };
             let (k2, s2) = (k, s);
             let res = run(
@@ -237,6 +238,7 @@ fn the_tree_fanout_changes_no_number() {
             halo_delay: None,
             checkpoint_path: None,
             probes: Vec::new(),
+            stop: None,
         };
         let res = run(
             &spec,

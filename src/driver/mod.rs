@@ -24,6 +24,7 @@ pub mod snapshot;
 use std::path::PathBuf;
 
 use anyhow::{Result, anyhow, bail};
+use csph_runtime::stop::{Interrupt, StopRule};
 
 use crate::models::{ModelVisitor, dispatch};
 use crate::output::Snapshot;
@@ -48,6 +49,42 @@ pub struct RunOptions {
     pub progress: bool,
     /// Write no files at all (tests and benchmarks that only need the numbers).
     pub no_output: bool,
+    /// Steps between checkpoints (`checkpoint.bin` in the output folder; 0: none).
+    pub checkpoint_every: u64,
+    /// When to stop early with a checkpoint: a signal, a wall-clock budget
+    /// ([`csph_runtime::stop`]); the run then ends with the error [`Checkpointed`].
+    pub stop: Option<StopRule>,
+}
+
+/// A run that stopped before its end with a checkpoint to resume from (a signal asked for
+/// it, or its wall-clock budget ran out): the "error" both drivers return then, which the
+/// command line turns into the exit status [`csph_runtime::stop::EXIT_CHECKPOINTED`].
+#[derive(Debug, Clone, thiserror::Error)]
+#[error(
+    "{why} stopped the run at step {step}, t = {time:e}: checkpoint written to {}; continue with `csph resume {}`",
+    checkpoint.display(),
+    dir.display()
+)]
+pub struct Checkpointed {
+    /// What asked for the stop.
+    pub why: Interrupt,
+    /// Steps completed.
+    pub step: u64,
+    /// Time reached.
+    pub time: f64,
+    /// The checkpoint.
+    pub checkpoint: PathBuf,
+    /// The run's output folder.
+    pub dir: PathBuf,
+}
+
+/// The fingerprint (FNV-1a, 64 bits) of a run's `used.toml` text: every checkpoint stores it,
+/// and a resume refuses a checkpoint whose fingerprint is not that of the folder's
+/// `used.toml` (the two then belong to different runs).
+pub fn scene_hash(used_toml: &str) -> u64 {
+    used_toml.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// What a finished run returns.

@@ -1,7 +1,8 @@
 //! Checkpoint and restart give the numbers of an uninterrupted run (bitwise), and bad
 //! decomposition parameters are clear errors, never a hang or a panic.
 
-use csph::parallel::{ParallelOptions, resume, run_parallel_loaded};
+use csph::parallel::{ParallelOptions, run_parallel_loaded};
+use csph::resume::resume_parallel as resume;
 use csph::run::RunOptions;
 use csph::scene::{LoadedScene, load_scene};
 use csph_runtime::{DecompositionConfig, LateRebuild, Mode, Placement};

@@ -2,7 +2,8 @@
 //! single-cell driver, a resumed run continues them, and a run that fails keeps the records
 //! made before the failure.
 
-use csph::parallel::{ParallelOptions, resume, run_parallel_loaded};
+use csph::parallel::{ParallelOptions, run_parallel_loaded};
+use csph::resume::resume_parallel as resume;
 use csph::run::{RunOptions, run_loaded};
 use csph::scene::{LoadedScene, load_scene};
 use csph_runtime::{DecompositionConfig, Mode};

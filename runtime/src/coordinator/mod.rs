@@ -37,6 +37,7 @@ use crate::emulate::ActorClock;
 use crate::error::CoordinatorError;
 use crate::message::{Message, StepCommand, StepReport};
 use crate::probe::ProbeSpec;
+use crate::stop::{Interrupt, StepPace, StopRule};
 use crate::transport::{Envelope, Receiver, Transport};
 use crate::tree::Tree;
 
@@ -51,8 +52,9 @@ pub(crate) struct CoordOutcome<const D: usize> {
     pub state: CoordinatorState<D>,
     /// Rank of every cell at the end.
     pub rank_of: Vec<usize>,
-    pub stats: Vec<StepStat>,
     pub latencies: Vec<f64>,
+    /// Why the run stopped early with a checkpoint (`None`: it reached its end).
+    pub interrupted: Option<Interrupt>,
 }
 
 pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
@@ -78,6 +80,16 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     /// The time step is pipelined (the scene's `method.pipelined_dt`): commands are decided
     /// from the cells' early reports; the tree must be flat.
     pub pipelined: bool,
+    /// When to stop early with a checkpoint (signal, wall-clock budget).
+    pub stop: Option<StopRule>,
+    /// Recent step walls (the budget's margin).
+    pace: StepPace,
+    /// Steps a signal has waited for a rebuild step.
+    stop_waited: u64,
+    /// Why the run is stopping early.
+    interrupted: Option<Interrupt>,
+    /// When this job's part of the run started, and the wall seconds of the parts before.
+    started: (Instant, f64),
 }
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
@@ -100,6 +112,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         if let Some(next) = state.next.as_mut() {
             next.placement = None;
         }
+        let state_wall = state.wall_s;
         state.probe_next.resize(probes.len(), 0.0);
         state.probe_rows.resize(probes.len(), Vec::new());
         Coordinator {
@@ -119,6 +132,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             pending_msgs: Vec::new(),
             clock,
             pipelined: false,
+            stop: None,
+            pace: StepPace::default(),
+            stop_waited: 0,
+            interrupted: None,
+            started: (Instant::now(), state_wall),
         }
     }
 
@@ -203,7 +221,6 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     }
 
     async fn run_inner(&mut self) -> Result<CoordOutcome<D>, CoordinatorError> {
-        let mut stats = Vec::new();
         let mut latencies = Vec::new();
         let mut cmd = self.first_command();
         // a resumed run's writer gets the records so far first
@@ -266,7 +283,9 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             let rebuilt = cmd.rebuild || cmd.late || redo;
             let wall = self.step_wall(t0, &mut vt_prev, step, rebuilt, &reports);
             let late = cmd.late && !redo;
-            stats.push(step_stat(step, wall, rebuilt, late, &reports, &mut latencies));
+            let stat = step_stat(step, wall, rebuilt, late, &reports, &mut latencies);
+            self.state.step_stats.push(stat);
+            self.pace.tick();
             match next {
                 Some(c) => {
                     self.record_probes(&reports)?;
@@ -291,8 +310,8 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         Ok(CoordOutcome {
             state: self.state.clone(),
             rank_of: self.rank_of.clone(),
-            stats,
             latencies,
+            interrupted: self.interrupted,
         })
     }
 
@@ -333,8 +352,10 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// The run state for a checkpoint taken before `cmd`, to the writer.
     fn send_checkpoint_meta(&mut self, cmd: &StepCommand<D>) -> Result<(), CoordinatorError> {
         let mut st = self.state.clone();
+        st.wall_s = self.started.1 + self.started.0.elapsed().as_secs_f64();
         let mut next = cmd.clone();
         next.checkpoint = false;
+        next.stop = false;
         next.snapshot = None;
         // a resumed run starts from the cells' checkpoint frames, taken after any redo
         next.redo = None;

@@ -139,10 +139,21 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             self.reset_window();
         }
         let moved = self.generator_move_due();
-        cmd.checkpoint = self.checkpoint_due();
+        let interrupt = self.interrupt_due(any_rebuild);
+        cmd.checkpoint = self.checkpoint_due() || interrupt.is_some();
         forced |= cmd.checkpoint;
         cmd.dt = self.step_size(dt_cand, limiter)?;
         self.schedule_rebuild(&mut cmd, any_rebuild, any_late, forced, moved);
+        if let Some(why) = interrupt {
+            // the checkpoint before this step, then the end: the resumed run takes this step
+            tracing::info!(
+                step = cmd.step,
+                t = self.state.t,
+                "{why} asked for a checkpoint: the run stops"
+            );
+            self.interrupted = Some(why);
+            cmd.stop = true;
+        }
         Ok(cmd)
     }
 
@@ -167,6 +178,17 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// Whether the run has reached its end time.
     fn run_ends(&self) -> bool {
         timeline::finished(self.state.t, self.t_end)
+    }
+
+    /// Why the run stops with a checkpoint before the next step, if it does ([`StopRule`]):
+    /// where the skin asks for a rebuild anyway (`any_rebuild`) the checkpoint's forced
+    /// rebuild changes nothing, so a signal waits a few steps for one.
+    ///
+    /// [`StopRule`]: crate::stop::StopRule
+    fn interrupt_due(&mut self, any_rebuild: bool) -> Option<crate::stop::Interrupt> {
+        let rule = self.stop.as_ref()?;
+        let why = rule.check_at_rebuild(&self.pace, any_rebuild, &mut self.stop_waited);
+        why.filter(|_| self.state.step > 0)
     }
 
     /// Whether a checkpoint is due before the next step (every `checkpoint_every` steps).
