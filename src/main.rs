@@ -334,9 +334,7 @@ impl DecompositionArgs {
         let spec = plain.scene.decomposition.clone().unwrap_or_default();
         let parallel = self.cells.or(spec.cells).or(self.emulate_ranks).is_some();
         if !parallel {
-            if self.checkpoint_every.or(spec.checkpoint_every).unwrap_or(0) > 0 {
-                bail!("--checkpoint-every needs the parallel runtime: give --cells N (N = 1 is fine)");
-            }
+            // checkpoints are both drivers'
             let flags: Vec<&str> = self
                 .given()
                 .iter()

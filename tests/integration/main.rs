@@ -13,6 +13,7 @@
 
 mod common;
 
+mod batch_jobs;
 mod cli_errors;
 mod physics_shocks;
 mod physics_validation;
