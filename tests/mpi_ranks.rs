@@ -248,6 +248,55 @@ fn a_run_resumed_under_mpi_equals_the_uninterrupted_run() {
     assert_eq!(stdout.matches("particle-steps/s").count(), 1, "{}", text(&o));
 }
 
+/// A checkpoint written on 2 ranks goes on on 4 ranks and 8 cells: the particles are
+/// decomposed afresh, and the result is the uninterrupted run's to the invariance tolerance.
+#[test]
+fn a_run_checkpointed_on_two_ranks_resumes_on_four() {
+    let dir = scratch("resume-2-4");
+    let (whole, ck) = (dir.join("whole"), dir.join("ck"));
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "run",
+            "inputs/sedov2d.toml",
+            "--quiet",
+            "--set",
+            "lattice.spacing=0.025",
+            "--set",
+            "t_end=0.01",
+            "--cells",
+            "4",
+            "--decomposition",
+            "flow",
+            "--checkpoint-every",
+            "7",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    for out in [&whole, &ck] {
+        let mut m = mpirun();
+        m.args(["-np", "2", csph()]).args(args(out));
+        let o = run_with_limit(m, Duration::from_secs(180));
+        assert!(o.status.success(), "mpirun -np 2 run failed\n{}", text(&o));
+    }
+    std::fs::remove_file(ck.join("final.csv")).expect("final.csv");
+    let mut m = mpirun();
+    m.args(["-np", "4", csph(), "resume", &ck.display().to_string(), "--cells", "8"]);
+    let o = run_with_limit(m, Duration::from_secs(180));
+    assert!(o.status.success(), "mpirun -np 4 resume --cells 8 failed\n{}", text(&o));
+    let summary = std::fs::read_to_string(ck.join("summary.json")).expect("summary");
+    assert!(summary.contains("\"ranks\": 4"), "{summary}");
+    // the order of the pair sums changes, nothing else: the invariance tests' 1e-10
+    let d = max_diff(&whole.join("final.csv"), &ck.join("final.csv"));
+    assert!(
+        d <= 1e-10,
+        "resumed on 4 ranks differs from the uninterrupted run by {d:e}"
+    );
+}
+
 #[test]
 fn sedov_2d_on_two_ranks_matches_one_process() {
     // second-order CSPH: gradient halos cross ranks too; particles migrate between cells

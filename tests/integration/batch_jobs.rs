@@ -430,3 +430,107 @@ fn bad_batch_flags_are_clear_errors() {
         assert!(stderr(&o).contains(want), "{flags:?}: {}", stderr(&o));
     }
 }
+
+/// Largest relative difference of the `rho` and `e` columns of two `final.csv` files.
+fn final_csv_diff(a: &Path, b: &Path) -> f64 {
+    let table = |p: &Path| -> (Vec<String>, Vec<Vec<f64>>) {
+        let text = String::from_utf8(read(p)).expect("utf8");
+        let mut lines = text.lines();
+        let head = lines.next().expect("header").split(',').map(str::to_string).collect();
+        let rows = lines
+            .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+            .collect();
+        (head, rows)
+    };
+    let ((ha, ra), (hb, rb)) = (table(a), table(b));
+    assert_eq!(ha, hb);
+    assert_eq!(ra.len(), rb.len());
+    let mut worst: f64 = 0.0;
+    for name in ["rho", "e"] {
+        let k = ha.iter().position(|h| h == name).expect("column");
+        for (x, y) in ra.iter().zip(&rb) {
+            worst = worst.max((x[k] - y[k]).abs() / x[k].abs().max(1e-300));
+        }
+    }
+    worst
+}
+
+/// The Slurm example chains jobs: with stand-ins for `srun`, `squeue`, `scontrol` and
+/// `sbatch` (the first job is given 1 s, the next an hour), the first job checkpoints and
+/// exits 75, submits the second, which resumes and finishes the run.
+#[test]
+fn the_slurm_chain_script_resumes_until_the_run_finishes() {
+    let root = scratch("slurm");
+    let bin = root.join("bin");
+    std::fs::create_dir_all(&bin).expect("shim folder");
+    let shim = |name: &str, body: &str| {
+        let p = bin.join(name);
+        std::fs::write(&p, format!("#!/bin/bash\n{body}\n")).expect("shim");
+        let ok = Command::new("chmod").arg("+x").arg(&p).status().expect("chmod");
+        assert!(ok.success());
+    };
+    shim("srun", "while [[ $1 == -* ]]; do shift; done\nexec \"$@\"");
+    let calls = root.join("squeue_calls");
+    shim(
+        "squeue",
+        &format!(
+            "echo x >> {0}\nif [ $(wc -l < {0}) -eq 1 ]; then echo 01:01; else echo 01:00:00; fi",
+            calls.display()
+        ),
+    );
+    shim("scontrol", "exit 1");
+    shim(
+        "sbatch",
+        "for a in \"$@\"; do case $a in --export=*) IFS=, read -r -a kv <<< \"${a#--export=}\"; \
+         for p in \"${kv[@]}\"; do [[ $p == *=* ]] && export \"$p\"; done; shift ;; esac; done\n\
+         echo \"sbatch $*\" >> \"$SHIM_LOG\"\nbash \"$@\"",
+    );
+    let out = root.join("run");
+    let set = ["--set", "lattice.spacing=0.02", "--set", "t_end=0.02"];
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/slurm/csph-chain.sbatch");
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o = Command::new("bash")
+        .arg(&script)
+        .arg("inputs/sedov2d.toml")
+        .arg(&out)
+        .args(set)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("PATH", path)
+        .env("SLURM_NTASKS", "1")
+        .env("SLURM_JOB_ID", "1")
+        .env("SLURM_SUBMIT_DIR", env!("CARGO_MANIFEST_DIR"))
+        .env("CSPH", env!("CARGO_BIN_EXE_csph"))
+        .env("CELLS", "2")
+        .env("CHAIN_SCRIPT", &script)
+        .env("SHIM_LOG", root.join("sbatch.log"))
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("bash runs");
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    // the first job's status is its own: checkpointed
+    assert_eq!(o.status.code(), Some(EXIT_CHECKPOINTED as i32), "{log}");
+    assert!(log.contains("checkpointed: submitting job 2"), "{log}");
+    assert!(
+        log.contains("resuming") && log.contains("the run finished (job 2)"),
+        "{log}"
+    );
+    let submitted = String::from_utf8(read(&root.join("sbatch.log"))).expect("utf8");
+    assert_eq!(submitted.lines().count(), 1, "{submitted}");
+    // the chain's result is one run's
+    let whole = root.join("whole");
+    let mut args = vec![
+        "run",
+        "inputs/sedov2d.toml",
+        "--quiet",
+        "--out",
+        s(&whole),
+        "--cells",
+        "2",
+    ];
+    args.extend(set);
+    let o = csph(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d = final_csv_diff(&whole.join("final.csv"), &out.join("final.csv"));
+    assert!(d <= 1e-10, "the chained run differs from one run by {d:e}");
+    let _ = std::fs::remove_dir_all(&root);
+}
