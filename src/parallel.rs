@@ -27,7 +27,7 @@ use csph_runtime::emulate::{Emulation, EmulationReport};
 use csph_runtime::message::TraceEvent;
 use csph_runtime::probe::ProbeSpec;
 use csph_runtime::{
-    Checkpoint, DecompositionConfig, Distribution, LoadRow, MergedFrame, OutputSink, RunSpec, SinkError, Start,
+    CheckpointFile, DecompositionConfig, Distribution, LoadRow, MergedFrame, OutputSink, RunSpec, SinkError, Start,
     StepStat,
 };
 
@@ -274,10 +274,10 @@ fn simulate_boxed<const D: usize>(
     let mut snapshots_before = 0;
     let (start, decomposition) = match &ctx.resume {
         Some(from) => {
-            let ck = Checkpoint::<D>::read(&from.path).map_err(checkpoint_error)?;
-            snapshots_before = ck.state.n_out;
+            let ck = CheckpointFile::<D>::open(&from.path).map_err(checkpoint_error)?;
+            snapshots_before = ck.meta.state.n_out;
             if from.exact {
-                let mut cfg = ck.config.clone();
+                let mut cfg = ck.meta.config.clone();
                 cfg.threads = ctx.opts.decomposition.threads;
                 cfg.checkpoint_every = ctx.opts.decomposition.checkpoint_every;
                 (Start::Resume(Box::new(ck)), cfg)

@@ -284,9 +284,26 @@ fn a_run_checkpointed_on_two_ranks_resumes_on_four() {
     }
     std::fs::remove_file(ck.join("final.csv")).expect("final.csv");
     let mut m = mpirun();
-    m.args(["-np", "4", csph(), "resume", &ck.display().to_string(), "--cells", "8"]);
+    m.args(["-np", "4", csph(), "resume", &ck.display().to_string(), "--cells", "8"])
+        .env("RUST_LOG", "csph_runtime=info");
     let o = run_with_limit(m, Duration::from_secs(180));
     assert!(o.status.success(), "mpirun -np 4 resume --cells 8 failed\n{}", text(&o));
+    // no rank holds the whole state: each kept only its new cells' particles
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    let held: Vec<(f64, f64)> = log
+        .lines()
+        .filter_map(|l| {
+            let rest = l.split("read from the checkpoint: ").nth(1)?;
+            let mut w = rest.split_whitespace();
+            let a: f64 = w.next()?.parse().ok()?;
+            let b: f64 = w.nth(1)?.trim_end_matches(',').parse().ok()?;
+            Some((a, b))
+        })
+        .collect();
+    assert_eq!(held.len(), 4, "one line per rank\n{log}");
+    assert!(held.iter().all(|&(a, b)| a < b), "a rank held every particle: {held:?}");
+    let sum: f64 = held.iter().map(|h| h.0).sum();
+    assert_eq!(sum, held[0].1, "the ranks' particles add up to the checkpoint's");
     let summary = std::fs::read_to_string(ck.join("summary.json")).expect("summary");
     assert!(summary.contains("\"ranks\": 4"), "{summary}");
     // the order of the pair sums changes, nothing else: the invariance tests' 1e-10

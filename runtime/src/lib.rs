@@ -34,6 +34,7 @@
 #![warn(missing_docs)]
 
 pub mod cell;
+pub mod checkpoint;
 pub mod config;
 pub mod coordinator;
 pub mod emulate;
@@ -66,13 +67,14 @@ use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 use thiserror::Error;
 
+pub use checkpoint::{Checkpoint, CheckpointDriver, CheckpointFile, CheckpointHeader};
 pub use config::{
     BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, MAX_THREADS, Mode, Placement,
     ReplaceWeight,
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use error::{CheckpointError, CoordinatorError, FailureKind, MpiError, StepFailure, WriterError};
-pub use output::{Checkpoint, CheckpointDriver, CheckpointHeader, MergedFrame, NoOutput, OutputSink, SinkError};
+pub use output::{MergedFrame, NoOutput, OutputSink, SinkError};
 
 use crate::coordinator::Coordinator;
 use crate::emulate::{Clocks, Emulation, EmulationReport};
@@ -122,6 +124,9 @@ pub enum RuntimeError {
     /// The MPI layer failed (or the ranks disagree).
     #[error("MPI: {0}")]
     Mpi(MpiError),
+    /// A checkpoint to start from cannot be read.
+    #[error("{0}")]
+    Checkpoint(CheckpointError),
 }
 
 impl RuntimeError {
@@ -160,12 +165,14 @@ pub enum Start<const D: usize> {
     /// From particles in box coordinates (state phase not needed).
     Fresh(Particles<D>),
     /// From a checkpoint, on its decomposition (its cells, generators and store orders):
-    /// bitwise the run that wrote it.
-    Resume(Box<Checkpoint<D>>),
+    /// bitwise the run that wrote it. Each MPI rank reads its own cells' particles.
+    Resume(Box<CheckpointFile<D>>),
     /// From a checkpoint of any decomposition (or of the single-cell driver), on this run's:
-    /// the particles are gathered, ordered by id and decomposed afresh; the run state
-    /// carries over ([`CoordinatorState::continued`]).
-    Continue(Box<Checkpoint<D>>),
+    /// the particles are decomposed afresh (each cell's ordered by id, whatever the
+    /// decomposition that wrote them), the run state carries over
+    /// ([`CoordinatorState::continued`]). The checkpoint is streamed one cell at a time and
+    /// each MPI rank keeps the particles of its own new cells.
+    Continue(Box<CheckpointFile<D>>),
 }
 
 /// Median and maximum of latency samples, seconds.
@@ -387,39 +394,58 @@ pub fn run_distributed_boxed<const D: usize>(
     let domain = spec.domain;
     let n = cfg.cells;
     // cells' particles and the coordinator's starting state
-    let (cell_parts, state): (Vec<Particles<D>>, CoordinatorState<D>) = match start {
-        Start::Fresh(all) => {
-            cfg.validate(all.len())?;
-            let (parts, gens) = decompose(all, cfg, &domain, grads);
-            (parts, CoordinatorState::new(gens))
-        }
-        Start::Continue(ck) => {
-            let all = ck.gathered(grads);
-            cfg.validate(all.len())?;
-            let (parts, gens) = decompose(all, cfg, &domain, grads);
-            (parts, ck.state.continued(gens))
-        }
-        Start::Resume(ck) => {
-            if ck.cells.len() != n {
-                return Err(RuntimeError::Config(ConfigError::TooManyCells {
-                    cells: n,
-                    particles: ck.cells.len(),
-                }));
-            }
-            let grad = grads;
-            (ck.cells.iter().map(|b| b.to_particles(grad)).collect(), ck.state)
-        }
-    };
-    let ranks = match distribution {
-        Distribution::Local => 1,
-        Distribution::Emulated(e) => e.ranks,
-        #[cfg(feature = "mpi")]
-        Distribution::Mpi(w) => w.size(),
-    };
-    if ranks == 0 || ranks > n {
+    let ranks = distribution.ranks();
+    // (no cells at all: the configuration's own error below)
+    if n > 0 && (ranks == 0 || ranks > n) {
         return Err(RuntimeError::Placement(format!(
             "{ranks} ranks for {n} cells: every rank needs at least one cell (give --cells ≥ ranks)"
         )));
+    }
+    // under MPI a rank reads from a checkpoint only the particles of its own cells
+    let here = distribution.is_mpi().then(|| distribution.rank());
+    let mine = |rank_of: &[usize], c: usize| here.is_none_or(|r| rank_of[c] == r);
+    // cells' particles, the coordinator's starting state and the cells' placement weights
+    let (cell_parts, state, weights, fresh): (Vec<Particles<D>>, CoordinatorState<D>, Vec<f64>, bool) = match start {
+        Start::Fresh(all) => {
+            cfg.validate(all.len())?;
+            let (parts, gens) = decompose(all, cfg, &domain, grads);
+            let weights = parts.iter().map(|p| p.len() as f64 + 1.0).collect();
+            (parts, CoordinatorState::new(gens), weights, true)
+        }
+        Start::Continue(f) => {
+            let (parts, gens, weights) = continue_decomposed(&f, cfg, &domain, grads, ranks, here)?;
+            (parts, f.meta.state.continued(gens), weights, false)
+        }
+        Start::Resume(f) => {
+            if f.cells() != n {
+                return Err(RuntimeError::Placement(format!(
+                    "the checkpoint holds {} cells, the run has {n}: resume it on its own cells, or let it \
+                     decompose afresh",
+                    f.cells()
+                )));
+            }
+            let weights: Vec<f64> = f.counts().iter().map(|&k| k as f64 + 1.0).collect();
+            let rank_of = placement::place_cells(&f.meta.state.generators, &weights, ranks);
+            let parts = (0..n)
+                .map(|c| match mine(&rank_of, c) {
+                    true => f.cell(c).map(|b| b.to_particles(grads)),
+                    false => Ok(Particles::new(grads)),
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(RuntimeError::Checkpoint)?;
+            (parts, f.meta.state.clone(), weights, false)
+        }
+    };
+    #[cfg(not(feature = "mpi"))]
+    let _ = fresh;
+    if let (false, Some(r)) = (fresh, here) {
+        let held: usize = cell_parts.iter().map(|p| p.len()).sum();
+        let total: f64 = weights.iter().map(|w| w - 1.0).sum();
+        let cells = cell_parts.iter().filter(|p| !p.is_empty()).count();
+        tracing::info!(
+            rank = r,
+            "read from the checkpoint: {held} of {total} particles, {cells} of {n} cells"
+        );
     }
     #[cfg(feature = "mpi")]
     if let Distribution::Mpi(w) = distribution {
@@ -431,7 +457,11 @@ pub fn run_distributed_boxed<const D: usize>(
         for g in &state.generators {
             g.iter().for_each(|&x| fp.f(x));
         }
-        for p in &cell_parts {
+        weights.iter().for_each(|&w| fp.f(w));
+        fp.f(state.t);
+        fp.word(state.step);
+        // a fresh start's particles are the same on every rank; a resumed rank holds its own
+        for p in cell_parts.iter().filter(|_| fresh) {
             fp.word(p.len() as u64);
             p.id.iter().for_each(|&i| fp.word(i));
             p.x.iter().for_each(|x| x.iter().for_each(|&c| fp.f(c)));
@@ -447,7 +477,6 @@ pub fn run_distributed_boxed<const D: usize>(
         w.check_same(fp.0, "the scene (particles, generators, end time)")
             .map_err(RuntimeError::Mpi)?;
     }
-    let weights: Vec<f64> = cell_parts.iter().map(|p| p.len() as f64 + 1.0).collect();
     let mut rank_of = placement::place_cells(&state.generators, &weights, ranks);
     rank_of.extend([0, 0]); // coordinator and writer on rank 0
     let n_ep = n + 2;
@@ -535,6 +564,28 @@ pub fn run_distributed_boxed<const D: usize>(
     }
 }
 
+/// The generators `cfg.placement` puts on particles spanning `lo..hi` (a periodic axis, and
+/// every axis of the `domain` placement, spans the whole box); the `counts` placement needs
+/// the particles' positions `x` (in id order, for the same result from any store order).
+fn place_generators<const D: usize>(
+    cfg: &DecompositionConfig,
+    domain: &Domain<D>,
+    mut lo: Vector<D>,
+    mut hi: Vector<D>,
+    x: Option<&[Vector<D>]>,
+) -> Vec<Vector<D>> {
+    for a in 0..D {
+        if domain.periodic[a] || cfg.placement == Placement::Domain {
+            lo[a] = domain.min[a];
+            hi[a] = domain.max[a];
+        }
+    }
+    match (cfg.placement, x) {
+        (Placement::Counts, Some(x)) => geometry::count_balanced_generators(x, cfg.cells),
+        (p, _) => geometry::initial_generators(p, cfg.cells, &lo, &hi),
+    }
+}
+
 /// The cells' particles and generators of a run that starts from the particles `all` (box
 /// coordinates), placed by `cfg.placement` and assigned to the nearest generator.
 fn decompose<const D: usize>(
@@ -553,17 +604,7 @@ fn decompose<const D: usize>(
         lo = lo.inf(x);
         hi = hi.sup(x);
     }
-    // periodic axes (every axis with the `domain` placement): the lattice spans the whole box
-    for a in 0..D {
-        if domain.periodic[a] || cfg.placement == Placement::Domain {
-            lo[a] = domain.min[a];
-            hi[a] = domain.max[a];
-        }
-    }
-    let gens = match cfg.placement {
-        Placement::Counts => geometry::count_balanced_generators(&all.x, n),
-        p => geometry::initial_generators(p, n, &lo, &hi),
-    };
+    let gens = place_generators(cfg, domain, lo, hi, Some(&all.x));
     let assign = geometry::assign_initial(&all.x, &gens, domain);
     let grad = all.grad.is_some() || grads;
     let mut batches: Vec<ParticleBatch<D>> = vec![ParticleBatch::default(); n];
@@ -575,6 +616,94 @@ fn decompose<const D: usize>(
     }
     let parts = batches.iter().map(|b| b.to_particles(grad)).collect();
     (parts, gens)
+}
+
+/// The cells' particles, their generators and their placement weights.
+type Decomposed<const D: usize> = (Vec<Particles<D>>, Vec<Vector<D>>, Vec<f64>);
+
+/// [`decompose`] from a checkpoint file, one cell's block at a time: the generators of a
+/// fresh start on the checkpoint's particles, each particle assigned to the nearest one, the
+/// cells' particles ordered by id. Under MPI (`here`: this rank) only the cells placed on
+/// this rank (of the placement on `ranks`) are kept and the blocks are read twice (counts
+/// for the placement, then the particles); in one process every cell is kept, in one pass.
+fn continue_decomposed<const D: usize>(
+    f: &CheckpointFile<D>,
+    cfg: &DecompositionConfig,
+    domain: &Domain<D>,
+    grads: bool,
+    ranks: usize,
+    here: Option<usize>,
+) -> Result<Decomposed<D>, RuntimeError> {
+    let n = cfg.cells;
+    cfg.validate(f.counts().iter().sum())?;
+    let block = |c: usize| -> Result<(Particles<D>, Vec<Vector<D>>), RuntimeError> {
+        let p = f.cell(c).map_err(RuntimeError::Checkpoint)?.to_particles(false);
+        let x =
+            p.x.iter()
+                .map(|x| {
+                    let mut y = *x;
+                    domain.wrap(&mut y);
+                    y
+                })
+                .collect();
+        Ok((p, x))
+    };
+    let gens = if cfg.placement == Placement::Counts {
+        let mut pos: Vec<(u64, Vector<D>)> = Vec::new();
+        for c in 0..f.cells() {
+            let (p, x) = block(c)?;
+            pos.extend(p.id.iter().copied().zip(x));
+        }
+        pos.sort_unstable_by_key(|e| e.0);
+        let x: Vec<Vector<D>> = pos.into_iter().map(|e| e.1).collect();
+        place_generators(cfg, domain, Vector::zeros(), Vector::zeros(), Some(&x))
+    } else {
+        let mut lo = Vector::<D>::repeat(f64::INFINITY);
+        let mut hi = Vector::<D>::repeat(f64::NEG_INFINITY);
+        for b in f.meta.blocks.iter().filter(|b| b.particles > 0) {
+            lo = lo.inf(&b.lo);
+            hi = hi.sup(&b.hi);
+        }
+        place_generators(cfg, domain, lo, hi, None)
+    };
+    let mut batches: Vec<ParticleBatch<D>> = vec![ParticleBatch::default(); n];
+    let mut counts = vec![0usize; n];
+    let everything = here.is_none();
+    if !everything {
+        for c in 0..f.cells() {
+            let (_, x) = block(c)?;
+            for (cell, _) in geometry::assign_initial(&x, &gens, domain) {
+                counts[cell] += 1;
+            }
+        }
+    }
+    let keep: Vec<bool> = if everything {
+        vec![true; n]
+    } else {
+        let weights: Vec<f64> = counts.iter().map(|&k| k as f64 + 1.0).collect();
+        let rank_of = placement::place_cells(&gens, &weights, ranks);
+        (0..n).map(|c| Some(rank_of[c]) == here).collect()
+    };
+    for c in 0..f.cells() {
+        let (p, x) = block(c)?;
+        for (i, (cell, xc)) in geometry::assign_initial(&x, &gens, domain).into_iter().enumerate() {
+            if everything {
+                counts[cell] += 1;
+            }
+            if keep[cell] {
+                let b = &mut batches[cell];
+                b.push_from(&p, i, &Vector::zeros(), None);
+                let last = b.len() - 1;
+                b.x[last] = xc;
+            }
+        }
+    }
+    let parts = batches
+        .iter()
+        .map(|b| crate::checkpoint::by_id(b).to_particles(grads))
+        .collect();
+    let weights = counts.iter().map(|&k| k as f64 + 1.0).collect();
+    Ok((parts, gens, weights))
 }
 
 /// The host of a rank (MPI): the channel on which cells that move here arrive, and the
