@@ -160,3 +160,50 @@ fn a_failed_decomposed_run_keeps_its_probe_records() {
     assert!(out.join("probes.png").is_file());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The single-cell driver's checkpoint carries its probe records: a resumed run rewrites
+/// every record, bitwise the uninterrupted run's (the single-cell resume is exact at any
+/// step). A signal's early stop (the flag set before the run: it stops after one step) does
+/// the same.
+#[test]
+fn a_resumed_single_cell_run_continues_the_probe_histories() {
+    let loaded = spall();
+    let whole = scratch("single-whole");
+    let run = |out: &Path, every: u64, stop: Option<csph_runtime::stop::StopRule>| RunOptions {
+        out: out.to_path_buf(),
+        checkpoint_every: every,
+        stop,
+        ..Default::default()
+    };
+    run_loaded(&loaded, &run(&whole, 0, None)).expect("uninterrupted run");
+    for (name, every, signalled) in [("single-periodic", 40, false), ("single-signal", 0, true)] {
+        let dir = scratch(name);
+        let rule = csph_runtime::stop::StopRule::new(None);
+        if signalled {
+            rule.signal_flag().store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        let first = run_loaded(&loaded, &run(&dir, every, Some(rule)));
+        if signalled {
+            let e = first.err().expect("the signalled run stops early");
+            let c = e.downcast_ref::<csph::driver::Checkpointed>().expect("a checkpoint");
+            assert_eq!(c.step, 1, "{e}");
+        } else {
+            first.expect("run with checkpoints");
+        }
+        for p in ["fs", "mid"] {
+            let _ = std::fs::remove_file(dir.join(format!("probe_{p}.csv")));
+        }
+        let opts = csph::resume::ResumeOptions::default();
+        csph::resume::resume(&dir, &opts)
+            .expect("resume")
+            .into_single_cell()
+            .expect("the single-cell driver");
+        for p in ["fs", "mid"] {
+            let a = std::fs::read_to_string(whole.join(format!("probe_{p}.csv"))).expect("whole");
+            let b = std::fs::read_to_string(dir.join(format!("probe_{p}.csv"))).expect("resumed");
+            assert_eq!(a, b, "{name}, {p}: the resumed history differs");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let _ = std::fs::remove_dir_all(&whole);
+}
