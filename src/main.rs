@@ -74,6 +74,19 @@ enum LateRebuildArg {
     All,
 }
 
+/// `--exchange`: how the cells order pair passes and halo exchanges.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ExchangeArg {
+    /// Own pairs while the halos travel, then the halo pairs.
+    #[value(name = "inner_first", alias = "inner-first")]
+    InnerFirst,
+    /// Every halo awaited before any pair.
+    Blocking,
+    /// Blocking, and a barrier of every cell after each exchange.
+    #[value(name = "bulk_synchronous", alias = "bulk-synchronous")]
+    BulkSynchronous,
+}
+
 /// `--replace-by`: what re-placement weighs a cell by.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ReplaceByArg {
@@ -209,6 +222,12 @@ struct DecompositionArgs {
     /// drift; default off [decomposition.late_rebuild].
     #[arg(long, value_name = "WHICH")]
     late_rebuild: Option<LateRebuildArg>,
+    /// How the cells order pair passes and halo exchanges (results are bitwise the same):
+    /// `inner_first` computes the own pairs while the halos travel, `blocking` awaits every
+    /// halo first, `bulk_synchronous` adds a barrier of every cell after each exchange;
+    /// default inner_first [decomposition.exchange].
+    #[arg(long, value_name = "STRATEGY")]
+    exchange: Option<ExchangeArg>,
     /// Re-placing cells on ranks at balancing steps (MPI or emulated ranks): `off`, `on`, or
     /// a fraction F in [0, 1): move cells when the heaviest rank's compute would fall by at
     /// least F, default 0.05 [decomposition.replace].
@@ -295,6 +314,7 @@ impl DecompositionArgs {
             ("--tree-fanout", "tree_fanout", num(&self.tree_fanout)),
             ("--band-hint", "band_hint", float(&self.band_hint)),
             ("--late-rebuild", "late_rebuild", choice(self.late_rebuild)),
+            ("--exchange", "exchange", choice(self.exchange)),
             ("--replace", "replace", converted(&self.replace, replace_value)),
             ("--replace-by", "replace_by", choice(self.replace_by)),
         ];
@@ -391,6 +411,7 @@ impl DecompositionArgs {
             tree_fanout: spec.tree_fanout.unwrap_or(defaults.tree_fanout),
             band_hint: spec.band_hint.unwrap_or(defaults.band_hint),
             late_rebuild: spec.late_rebuild.unwrap_or(defaults.late_rebuild),
+            exchange: spec.exchange.unwrap_or(defaults.exchange),
         }))
     }
 }

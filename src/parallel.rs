@@ -370,6 +370,21 @@ fn simulate_boxed<const D: usize>(
     extra.insert("probe_delay_median_s".into(), res.probe_delay.median_s.into());
     extra.insert("probe_delay_p99_s".into(), res.probe_delay.p99_s.into());
     extra.insert("command_latency_median_s".into(), res.command_latency.median_s.into());
+    let o = &res.overlap;
+    extra.insert(
+        "overlap".into(),
+        serde_json::json!({
+            "exchange": decomposition.exchange.name(),
+            "comm_s": o.comm_s,
+            "hidden_s": o.hidden_s,
+            "hidden_fraction": o.hidden_fraction(),
+            "exposed_wait_s": o.exposed_wait_s,
+            "inner_s": o.inner_s,
+            "boundary_s": o.boundary_s,
+            "inner_fraction": o.inner_fraction(),
+            "exchanges": o.exchanges,
+        }),
+    );
     let ranks = res.rank_of.iter().copied().max().map(|r| r + 1).unwrap_or(1);
     extra.insert("ranks".into(), ranks.into());
     if let Some(em) = &res.emulation {

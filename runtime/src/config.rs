@@ -113,6 +113,47 @@ impl std::str::FromStr for LateRebuild {
     }
 }
 
+/// How a cell orders its pair passes and its halo exchanges within a step. The arithmetic is
+/// the same in every strategy (own pairs, then the halo pairs link by link): only the waits
+/// move, so the results are bitwise identical and a run is a control for another.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExchangeStrategy {
+    /// Send the halos, compute the own pairs while they travel, then the halo pairs (and the
+    /// same for the second-order gradient exchange): communication hidden behind the inner
+    /// work.
+    #[default]
+    InnerFirst,
+    /// Await every halo before any pair: nothing overlaps the exchange.
+    Blocking,
+    /// Blocking, and a barrier of every cell after each exchange (through the coordinator),
+    /// the bulk-synchronous pattern of a code that calls a collective between phases.
+    BulkSynchronous,
+}
+
+impl std::str::FromStr for ExchangeStrategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "inner_first" | "inner-first" => Ok(ExchangeStrategy::InnerFirst),
+            "blocking" => Ok(ExchangeStrategy::Blocking),
+            "bulk_synchronous" | "bulk-synchronous" => Ok(ExchangeStrategy::BulkSynchronous),
+            other => Err(format!("'{other}': expected inner_first, blocking or bulk_synchronous")),
+        }
+    }
+}
+
+impl ExchangeStrategy {
+    /// Its name in scenes and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExchangeStrategy::InnerFirst => "inner_first",
+            ExchangeStrategy::Blocking => "blocking",
+            ExchangeStrategy::BulkSynchronous => "bulk_synchronous",
+        }
+    }
+}
+
 /// How the balancer moves the generators in balance mode (flow mode always uses `nearest`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -240,6 +281,10 @@ pub struct DecompositionConfig {
     /// step, their links round running during its force pass.
     #[serde(default)]
     pub late_rebuild: LateRebuild,
+    /// How the cells order pair passes and halo exchanges ([`ExchangeStrategy`]). Results do
+    /// not depend on it.
+    #[serde(default)]
+    pub exchange: ExchangeStrategy,
 }
 
 fn default_band_hint() -> f64 {
@@ -281,6 +326,7 @@ impl Default for DecompositionConfig {
             tree_fanout: 16,
             band_hint: default_band_hint(),
             late_rebuild: LateRebuild::Off,
+            exchange: ExchangeStrategy::InnerFirst,
         }
     }
 }

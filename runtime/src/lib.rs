@@ -69,8 +69,8 @@ use thiserror::Error;
 
 pub use checkpoint::{Checkpoint, CheckpointDriver, CheckpointFile, CheckpointHeader};
 pub use config::{
-    BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, LateRebuild, MAX_THREADS, Mode, Placement,
-    ReplaceWeight,
+    BalanceLoad, BalanceMethod, ConfigError, DecompositionConfig, ExchangeStrategy, LateRebuild, MAX_THREADS, Mode,
+    Placement, ReplaceWeight,
 };
 pub use coordinator::{CoordinatorState, LoadRow, StepStat};
 pub use error::{CheckpointError, CoordinatorError, FailureKind, MpiError, StepFailure, WriterError};
@@ -245,6 +245,8 @@ pub struct RunResult<const D: usize> {
     pub emulation: Option<EmulationReport>,
     /// Why the run stopped before its end with a checkpoint (`None`: it reached its end).
     pub interrupted: Option<stop::Interrupt>,
+    /// The run's communication-overlap books, over every cell and step.
+    pub overlap: report::OverlapBooks,
 }
 
 /// Where the cells run.
@@ -838,9 +840,11 @@ where
             cell.probes = probes.clone();
             cell.tree = tree::Tree::new(n, fanout);
             cell.late_skin = late_skin;
+            cell.exchange = cfg.exchange;
             handles.push(tokio::spawn(cell.run()));
         }
         let host_task = host.map(|(mut hrx, pool)| {
+            let exchange = cfg.exchange;
             let transport = transport.clone();
             let probes = probes.clone();
             tokio::spawn(async move {
@@ -866,6 +870,7 @@ where
                             cell.probes = probes.clone();
                             cell.tree = tree::Tree::new(n, fanout);
                             cell.late_skin = late_skin;
+                            cell.exchange = exchange;
                             adopted.push(tokio::spawn(cell.run()));
                         }
                         Message::Done => break,
@@ -968,5 +973,6 @@ where
         rank_of,
         emulation: clocks.map(|c| c.report()),
         interrupted: co.interrupted,
+        overlap: co.state.overlap_total,
     }))
 }

@@ -400,6 +400,9 @@ pub struct StepReport<const D: usize> {
     pub command_latency_s: f64,
     /// When the command asked for it: this cell's candidate for every probe (in probe order).
     pub probes: Vec<Option<crate::probe::ProbeSample>>,
+    /// The step's communication-overlap books.
+    #[serde(default)]
+    pub overlap: crate::report::OverlapBooks,
 }
 
 /// What a cell reports on a rebuild step before the halo band is set.
@@ -553,6 +556,21 @@ pub enum Message<const D: usize> {
     /// Coordinator → writer: everything is done. Coordinator → a rank's host (MPI): no more
     /// cells will move to this rank.
     Done,
+    /// Cell → coordinator (bulk-synchronous exchange): the cell finished exchange `phase` of
+    /// the step tagged `step`.
+    Barrier {
+        /// Step tag (a redo's carries its bit).
+        step: u64,
+        /// Exchange within the step.
+        phase: u8,
+    },
+    /// Coordinator → every cell: all cells reached the barrier.
+    BarrierGo {
+        /// Step tag.
+        step: u64,
+        /// Exchange within the step.
+        phase: u8,
+    },
     /// Cell → the host of the rank it moves to (MPI): the cell's whole state at the start of
     /// a step, from which the host there starts the cell's actor again.
     Adopt(Box<Adoption<D>>),
@@ -665,6 +683,12 @@ pub struct CoordinatorState<const D: usize> {
     /// throughput counts them all).
     #[serde(default)]
     pub wall_s: f64,
+    /// Per cell: the communication-overlap books since the last balance.
+    #[serde(default)]
+    pub overlap_acc: Vec<crate::report::OverlapBooks>,
+    /// The run's communication-overlap books, over every cell and step.
+    #[serde(default)]
+    pub overlap_total: crate::report::OverlapBooks,
 }
 
 impl<const D: usize> CoordinatorState<D> {
@@ -701,6 +725,8 @@ impl<const D: usize> CoordinatorState<D> {
             window_start: 0,
             step_stats: Vec::new(),
             wall_s: 0.0,
+            overlap_acc: vec![Default::default(); n],
+            overlap_total: Default::default(),
         }
     }
 
@@ -729,6 +755,7 @@ impl<const D: usize> CoordinatorState<D> {
         s.window_start = self.step;
         s.step_stats = self.step_stats.clone();
         s.wall_s = self.wall_s;
+        s.overlap_total = self.overlap_total;
         s.next = self.next.as_ref().map(|c| StepCommand {
             rebuild: true,
             generators: Some(generators),
@@ -799,6 +826,8 @@ impl<const D: usize> Message<D> {
             Message::ProbeRows(_) => "probe-rows",
             Message::CheckpointMeta(_) => "checkpoint-meta",
             Message::Done => "done",
+            Message::Barrier { .. } => "barrier",
+            Message::BarrierGo { .. } => "barrier-go",
             Message::Adopt(_) => "adopt",
         }
     }

@@ -184,9 +184,19 @@ where
 /// rank, then the load of every cell.
 pub fn load_csv(rows: &[LoadRow]) -> String {
     let n = rows.first().map(|r| r.load.len()).unwrap_or(0);
-    let mut header: Vec<String> = ["step", "time", "imbalance", "emulated_share", "rank_imbalance", "moved"]
-        .map(String::from)
-        .to_vec();
+    let mut header: Vec<String> = [
+        "step",
+        "time",
+        "imbalance",
+        "emulated_share",
+        "rank_imbalance",
+        "moved",
+        "hidden_fraction",
+        "exposed_wait_s",
+        "inner_fraction",
+    ]
+    .map(String::from)
+    .to_vec();
     header.extend((0..n).map(|c| format!("L_{c}")));
     let records = rows.iter().map(|r| {
         let mut f = vec![
@@ -197,6 +207,14 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
             format!("{:.6}", r.rank_imbalance),
             r.moved.to_string(),
         ];
+        // the window's overlap books over every cell
+        let o = r
+            .overlap
+            .iter()
+            .fold(crate::report::OverlapBooks::default(), |a, b| a.add(b));
+        f.push(format!("{:.6}", o.hidden_fraction()));
+        f.push(format!("{:e}", o.exposed_wait_s));
+        f.push(format!("{:.6}", o.inner_fraction()));
         f.extend(r.load.iter().map(|l| format!("{l:.6}")));
         f
     });
@@ -215,12 +233,18 @@ pub fn work_csv(rows: &[LoadRow]) -> String {
         "own_pairs",
         "halo_pairs",
         "particles",
+        "comm_s",
+        "hidden_s",
+        "exposed_wait_s",
+        "inner_s",
+        "boundary_s",
     ]
     .map(String::from);
     let records = rows.iter().flat_map(|r| {
         r.work.iter().enumerate().map(move |(c, w)| {
             let ex = r.exchange_s.get(c).copied().unwrap_or(0.0);
             let cs = r.compute_s.get(c).copied().unwrap_or(0.0);
+            let o = r.overlap.get(c).copied().unwrap_or_default();
             [
                 r.step.to_string(),
                 c.to_string(),
@@ -229,6 +253,11 @@ pub fn work_csv(rows: &[LoadRow]) -> String {
                 w[0].to_string(),
                 w[1].to_string(),
                 w[2].to_string(),
+                format!("{:e}", o.comm_s),
+                format!("{:e}", o.hidden_s),
+                format!("{:e}", o.exposed_wait_s),
+                format!("{:e}", o.inner_s),
+                format!("{:e}", o.boundary_s),
             ]
         })
     });

@@ -5,6 +5,62 @@
 
 use serde::{Deserialize, Serialize};
 
+/// How a cell's halo exchanges went, summed over steps: the communication-overlap books.
+///
+/// For every exchange (a step's state halos, and the second-order gradient halos) the
+/// communication time is from the cell's last halo send to the arrival of the last halo it
+/// awaits (0 when that had arrived before the send was done); the hidden part is the time the
+/// cell computed its own pairs within that span; the exposed wait is the part of it the cell
+/// spent waiting for the halos (not the executor's delay in resuming the cell after the last
+/// one arrived). Hidden + exposed make the communication time, less the exchange work (packing,
+/// a rebuild's rounds) done between the sends and the wait. On real runs the clock is the wall clock (an arrival is when the transport
+/// delivered the message: the sender's send locally, the receive under MPI); emulated, the
+/// rank's virtual clock and the modelled arrival. The hidden fraction is `hidden / comm`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OverlapBooks {
+    /// Communication time, seconds.
+    pub comm_s: f64,
+    /// Of it, the time spent computing own pairs.
+    pub hidden_s: f64,
+    /// Time spent waiting for halos after the own pairs (the exposed communication).
+    pub exposed_wait_s: f64,
+    /// Time computing the own (inner) pairs.
+    pub inner_s: f64,
+    /// Time computing the own–halo (boundary) pairs.
+    pub boundary_s: f64,
+    /// Exchanges counted.
+    pub exchanges: u64,
+}
+
+impl OverlapBooks {
+    /// The sum of two books.
+    pub fn add(&self, o: &OverlapBooks) -> OverlapBooks {
+        OverlapBooks {
+            comm_s: self.comm_s + o.comm_s,
+            hidden_s: self.hidden_s + o.hidden_s,
+            exposed_wait_s: self.exposed_wait_s + o.exposed_wait_s,
+            inner_s: self.inner_s + o.inner_s,
+            boundary_s: self.boundary_s + o.boundary_s,
+            exchanges: self.exchanges + o.exchanges,
+        }
+    }
+
+    /// `hidden / comm` (0 without communication time).
+    pub fn hidden_fraction(&self) -> f64 {
+        if self.comm_s > 0.0 {
+            self.hidden_s / self.comm_s
+        } else {
+            0.0
+        }
+    }
+
+    /// `inner / (inner + boundary)`: the share of the pair work that can hide communication.
+    pub fn inner_fraction(&self) -> f64 {
+        let w = self.inner_s + self.boundary_s;
+        if w > 0.0 { self.inner_s / w } else { 0.0 }
+    }
+}
+
 /// One row of `load.csv`: the load of every cell over a balancing window.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LoadRow {
@@ -22,6 +78,9 @@ pub struct LoadRow {
     /// (own pairs, halo pairs, particles) per cell, summed over the window's steps.
     #[serde(default)]
     pub work: Vec<[f64; 3]>,
+    /// Per cell: the window's communication-overlap books.
+    #[serde(default)]
+    pub overlap: Vec<OverlapBooks>,
     /// max L / mean L.
     pub imbalance: f64,
     /// Σ compute / (N · max compute): the compute share of step time if every cell had its own

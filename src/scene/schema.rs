@@ -125,6 +125,11 @@ pub struct DecompositionSpec {
     /// at the end of a step, their links round hidden behind its force pass) or `all` (the
     /// skin test's too). Results agree to round-off either way.
     pub late_rebuild: Option<csph_runtime::LateRebuild>,
+    /// How the cells order pair passes and halo exchanges: `inner_first` (own pairs while
+    /// the halos travel), `blocking` (every halo awaited first) or `bulk_synchronous`
+    /// (blocking, and a barrier of every cell after each exchange). Results are bitwise the
+    /// same.
+    pub exchange: Option<csph_runtime::ExchangeStrategy>,
 }
 
 /// The `decomposition.replace` key: a threshold or on/off.

@@ -20,6 +20,7 @@ mod physics_validation;
 mod runtime_checkpoint;
 mod runtime_domain_placement;
 mod runtime_emulation;
+mod runtime_exchange;
 mod runtime_invariance;
 mod runtime_pipelined;
 mod runtime_probes;

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use super::Cell;
 use crate::message::TraceEvent;
-use crate::transport::Transport;
+use crate::transport::{Envelope, Transport};
 
 /// Where a phase's time is booked.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -89,6 +89,101 @@ where
                 dur_us: dur * 1e6,
                 step: self.step,
             });
+        }
+    }
+}
+
+impl<const D: usize, T> Cell<D, T>
+where
+    T: Transport<D>,
+{
+    /// A stamp on the cell's clock, seconds: virtual when emulating, else wall since the
+    /// run's epoch.
+    pub(super) fn clock_s(&self, st: &Stamp) -> f64 {
+        match self.clock {
+            Some(_) => st.vt,
+            None => st.wall.saturating_duration_since(self.epoch).as_secs_f64(),
+        }
+    }
+
+    /// When a message reached this cell's mailbox, on the cell's clock: the modelled arrival
+    /// when emulating, else when the transport delivered it (a held-back message when it was
+    /// released).
+    pub(super) fn arrival_s(&self, env: &Envelope<D>) -> f64 {
+        match (self.clock.as_ref(), env.arrival_vt) {
+            (Some(_), Some(vt)) => vt,
+            _ => env
+                .deliver_at
+                .unwrap_or(env.sent)
+                .saturating_duration_since(self.epoch)
+                .as_secs_f64(),
+        }
+    }
+
+    /// The cell's sends of an exchange are done: it is in flight from now on.
+    pub(super) fn exchange_sent(&mut self) {
+        let now = self.stamp();
+        self.in_flight = Some(self.clock_s(&now));
+        self.own_span = None;
+    }
+
+    /// Own-pair work booked since `start` (the interval that just ended): inner work, and
+    /// the span that hides an exchange in flight.
+    pub(super) fn own_work(&mut self, start: Stamp) {
+        let (a, b) = (self.clock_s(&start), self.clock_s(&self.stamp_now()));
+        self.overlap.inner_s += (b - a).max(0.0);
+        if self.in_flight.is_some() {
+            self.own_span = Some(match self.own_span {
+                Some((a0, _)) => (a0, b),
+                None => (a, b),
+            });
+        }
+    }
+
+    /// Boundary (own–halo pair) work booked since `start`.
+    pub(super) fn boundary_work(&mut self, start: Stamp) {
+        let (a, b) = (self.clock_s(&start), self.clock_s(&self.stamp_now()));
+        self.overlap.boundary_s += (b - a).max(0.0);
+    }
+
+    /// The exchange in flight was received: its messages `got` arrived, and the cell waited
+    /// from `wait_start` until now. Books its communication time, the part of it the own
+    /// work hid, and the exposed wait ([`crate::report::OverlapBooks`]).
+    pub(super) fn exchange_received(&mut self, got: &[Envelope<D>], wait_start: Stamp) {
+        let Some(sent) = self.in_flight.take() else {
+            return;
+        };
+        let now = self.clock_s(&self.stamp_now());
+        let arrived = got.iter().map(|e| self.arrival_s(e)).fold(sent, f64::max).min(now);
+        let comm = (arrived - sent).max(0.0);
+        let hidden = match self.own_span.take() {
+            Some((a, b)) => (arrived.min(b) - a.max(sent)).max(0.0).min(comm),
+            None => 0.0,
+        };
+        // the part of the communication the cell spent waiting (not the executor's delay in
+        // resuming it after the last halo arrived)
+        let waited = (arrived - self.clock_s(&wait_start).max(sent)).max(0.0).min(comm);
+        let o = &mut self.overlap;
+        o.comm_s += comm;
+        o.hidden_s += hidden;
+        o.exposed_wait_s += waited;
+        o.exchanges += 1;
+        if self.step < self.trace_steps && comm > 0.0 {
+            self.trace.push(TraceEvent {
+                name: "halos in flight".into(),
+                cat: "comm".into(),
+                ts_us: sent * 1e6,
+                dur_us: comm * 1e6,
+                step: self.step,
+            });
+        }
+    }
+
+    /// The clock now (after the last booking), without charging it.
+    fn stamp_now(&self) -> Stamp {
+        Stamp {
+            wall: Instant::now(),
+            vt: self.clock.as_ref().map_or(0.0, |c| c.now()),
         }
     }
 }

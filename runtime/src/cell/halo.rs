@@ -153,6 +153,7 @@ where
             })
             .await?;
         self.book("await halos", Cat::Wait, t);
+        self.exchange_received(&got, t);
         let t = self.stamp();
         let off_link = |from| FailureKind::HaloOffLink { what: "halo", from };
         for env in got {
@@ -245,6 +246,7 @@ where
             )
             .await?;
         self.book("await gradient halos", Cat::Wait, t);
+        self.exchange_received(&got, t);
         let t = self.stamp();
         for env in got {
             if let Message::HaloGrad { offset, grad, .. } = env.msg {

@@ -71,11 +71,13 @@ use csph_physics::halo::Halo;
 use csph_physics::store::Particles;
 use csph_physics::{PhysicsError, Vector};
 
+use crate::config::ExchangeStrategy;
 use crate::emulate::ActorClock;
 use crate::error::{FailureKind, StepFailure};
 use crate::geometry::Link;
 use crate::message::{Adoption, Frame, FramePurpose, Message, ParticleBatch, StepCommand, TraceEvent};
 use crate::probe::ProbeSpec;
+use crate::report::OverlapBooks;
 use crate::transport::{Envelope, Transport};
 use crate::tree::Tree;
 
@@ -155,6 +157,14 @@ pub(crate) struct Cell<const D: usize, T: Transport<D>> {
     /// The last late rebuild's smoothing lengths ended above the bound its links were drawn
     /// for: this step's list counts as stale.
     h_short: bool,
+    /// How the cell orders pair passes and halo exchanges.
+    pub exchange: ExchangeStrategy,
+    /// The communication-overlap books of the step being reported.
+    overlap: OverlapBooks,
+    /// An exchange in flight: when the cell's sends of it were done (on the cell's clock).
+    in_flight: Option<f64>,
+    /// The own-pair work done while that exchange was in flight (start, end).
+    own_span: Option<(f64, f64)>,
 }
 
 impl<const D: usize, T> Cell<D, T>
@@ -191,6 +201,10 @@ where
             full_due: false,
             h_short: false,
             late_skin: false,
+            exchange: ExchangeStrategy::InnerFirst,
+            overlap: OverlapBooks::default(),
+            in_flight: None,
+            own_span: None,
             id,
             coordinator: n_cells,
             writer: n_cells + 1,

@@ -11,6 +11,7 @@ use super::Cell;
 use super::books::{Cat, Stamp};
 use super::fault::injected_stale;
 use super::redo::REDO_TAG;
+use crate::config::ExchangeStrategy;
 use crate::error::StepFailure;
 use crate::message::{EarlyReport, Message, StepCommand, StepReport};
 use crate::probe::{ProbeSample, best_sample};
@@ -61,6 +62,7 @@ where
             self.early_report(&cmd)?;
         }
         let full = self.send_halos(&cmd, plan.tag).await?;
+        self.exchange_sent();
         if plan.report_early && !cmd.rebuild {
             self.early_report(&cmd)?;
         }
@@ -134,18 +136,29 @@ where
         Ok(full)
     }
 
-    /// The own pairs while the halos are in flight, then the halos: second order takes the
-    /// gradients first (own pairs, await the state halos, halo pairs, send the gradient
-    /// halos), then the forces of the own pairs while the gradient halos travel.
+    /// The own pairs and the halos, in the order of the run's [`ExchangeStrategy`]: inner
+    /// first computes the own pairs while the halos are in flight, then awaits them; blocking
+    /// (and bulk-synchronous, with a barrier of every cell after each exchange) awaits them
+    /// first. Second order takes the gradients first (own pairs, the state halos, halo pairs,
+    /// the gradient halos sent), then the forces of the own pairs and the gradient halos in
+    /// the same order. The arithmetic is the same in every order.
     async fn own_pairs_then_halos(&mut self, tag: u64, full: bool) -> Result<(), StepFailure> {
         let has = !self.p.is_empty();
+        let inner_first = self.exchange == ExchangeStrategy::InnerFirst;
         if self.stepper.needs_prepass() {
+            if !inner_first {
+                self.receive_halos(tag, full).await?;
+                self.barrier(tag, 0).await?;
+            }
             let t = self.stamp();
             if has {
                 self.stepper.gradients_local(&mut self.p);
             }
             self.book("gradients, own pairs", Cat::Compute, t);
-            self.receive_halos(tag, full).await?;
+            self.own_work(t);
+            if inner_first {
+                self.receive_halos(tag, full).await?;
+            }
             let t = self.stamp();
             if has {
                 for l in 0..self.links.len() {
@@ -157,13 +170,46 @@ where
                 self.stepper.finish_gradients(&mut self.p);
             }
             self.book("gradients, halo pairs", Cat::Compute, t);
+            self.boundary_work(t);
             self.send_gradient_halos(tag)?;
-            self.forces_own_pairs(has);
-            self.receive_gradients(tag).await
-        } else {
+            self.exchange_sent();
+            if inner_first {
+                self.forces_own_pairs(has);
+                self.receive_gradients(tag).await
+            } else {
+                self.receive_gradients(tag).await?;
+                self.barrier(tag, 1).await?;
+                self.forces_own_pairs(has);
+                Ok(())
+            }
+        } else if inner_first {
             self.forces_own_pairs(has);
             self.receive_halos(tag, full).await
+        } else {
+            self.receive_halos(tag, full).await?;
+            self.barrier(tag, 0).await?;
+            self.forces_own_pairs(has);
+            Ok(())
         }
+    }
+
+    /// Bulk-synchronous exchange: every cell reports exchange `phase` of step `tag` done to
+    /// the coordinator and waits until all have (other strategies: nothing).
+    async fn barrier(&mut self, tag: u64, phase: u8) -> Result<(), StepFailure> {
+        if self.exchange != ExchangeStrategy::BulkSynchronous {
+            return Ok(());
+        }
+        let t = self.stamp();
+        self.send(self.coordinator, Message::Barrier { step: tag, phase })?;
+        self.book("barrier", Cat::Exchange, t);
+        let t = self.stamp();
+        self.collect(
+            1,
+            |m| matches!(m, Message::BarrierGo { step, phase: p } if *step == tag && *p == phase),
+        )
+        .await?;
+        self.book("await barrier", Cat::Wait, t);
+        Ok(())
     }
 
     /// The forces of the own pairs (`has`: the cell has particles).
@@ -173,6 +219,7 @@ where
             self.stepper.forces_local(&mut self.p);
         }
         self.book("forces, own pairs", Cat::Compute, t);
+        self.own_work(t);
     }
 
     /// The forces of the own–halo pairs, link by link in link order (so the arithmetic does
@@ -185,6 +232,11 @@ where
                 self.stepper
                     .forces_external(&mut self.p, &self.halos[l], &self.halo_pairs[l]);
             }
+        }
+        self.book("forces, halo pairs", Cat::Compute, t);
+        self.boundary_work(t);
+        let t = self.stamp();
+        if !self.p.is_empty() {
             self.stepper.finish_forces(&mut self.p);
         }
         if !plan.initial {
@@ -194,7 +246,7 @@ where
                 .map_err(|e| self.phys("state after kick", e))?;
             self.stepper.stats_mut().steps += 1;
         }
-        self.book("forces, halo pairs; kick", Cat::Compute, t);
+        self.book("kick, state", Cat::Compute, t);
         Ok(())
     }
 
@@ -260,6 +312,7 @@ where
             total_s,
             command_latency_s: latency,
             probes,
+            overlap: std::mem::take(&mut self.overlap),
         };
         self.last_report = Stamp {
             vt: self.booked_to,

@@ -32,6 +32,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             w[0] += r.own_pairs as f64;
             w[1] += r.halo_pairs as f64;
             w[2] += r.n as f64;
+            if s.overlap_acc.len() <= c {
+                s.overlap_acc.resize(c + 1, Default::default());
+            }
+            s.overlap_acc[c] = s.overlap_acc[c].add(&r.overlap);
+            s.overlap_total = s.overlap_total.add(&r.overlap);
         }
     }
 
@@ -82,6 +87,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             compute_s: s.compute_acc.clone(),
             exchange_s: s.exchange_acc.clone(),
             work: s.work_acc.clone(),
+            overlap: s.overlap_acc.clone(),
             imbalance: if mean > 0.0 { max / mean } else { 1.0 },
             emulated_share: if cmax > 0.0 { csum / (n as f64 * cmax) } else { 1.0 },
         });
@@ -143,6 +149,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         s.total_acc.iter_mut().for_each(|f| *f = 0.0);
         s.exchange_acc.iter_mut().for_each(|f| *f = 0.0);
         s.work_acc.iter_mut().for_each(|w| *w = [0.0; 3]);
+        s.overlap_acc.iter_mut().for_each(|o| *o = Default::default());
     }
 
     /// Whether a pending generator move must be applied by the next step's end: a move is

@@ -90,6 +90,8 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     interrupted: Option<Interrupt>,
     /// When this job's part of the run started, and the wall seconds of the parts before.
     started: (Instant, f64),
+    /// Bulk-synchronous exchange: the cells at each barrier `(step tag, phase)` so far.
+    barriers: std::collections::HashMap<(u64, u8), usize>,
 }
 
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
@@ -137,6 +139,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             stop_waited: 0,
             interrupted: None,
             started: (Instant::now(), state_wall),
+            barriers: std::collections::HashMap::new(),
         }
     }
 
@@ -187,6 +190,21 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             let env = env.ok_or(CoordinatorError::AllStopped)?;
             if let Message::Failed(why) = &env.msg {
                 return Err(CoordinatorError::CellFailed(why.clone()));
+            }
+            if let Message::Barrier { step, phase } = env.msg {
+                // bulk-synchronous exchange: released once every cell is there
+                if let (Some(c), Some(at)) = (self.clock.as_mut(), env.arrival_vt) {
+                    c.arrive(at);
+                }
+                let k = self.barriers.entry((step, phase)).or_insert(0);
+                *k += 1;
+                if *k == self.n {
+                    self.barriers.remove(&(step, phase));
+                    for c in 0..self.n {
+                        self.send(c, Message::BarrierGo { step, phase })?;
+                    }
+                }
+                continue;
             }
             match slot(env.from) {
                 Some(i) if want(&env.msg) && got[i].is_none() => {
