@@ -116,15 +116,13 @@ fn inner_first_hides_a_delayed_halo_and_blocking_hides_nothing() {
         assert_eq!(overlap(&b, "hidden_fraction"), 0.0);
         same(&inner, &b, &format!("{ex:?} under a halo delay"));
     }
-    for o in [&inner] {
-        let (c, h, w) = (
-            overlap(o, "comm_s"),
-            overlap(o, "hidden_s"),
-            overlap(o, "exposed_wait_s"),
-        );
-        assert!(
-            h + w <= c * (1.0 + 1e-9),
-            "hidden {h} + exposed {w} > communication {c}"
-        );
-    }
+    let (c, h, w) = (
+        overlap(&inner, "comm_s"),
+        overlap(&inner, "hidden_s"),
+        overlap(&inner, "exposed_wait_s"),
+    );
+    assert!(
+        h + w <= c * (1.0 + 1e-9),
+        "hidden {h} + exposed {w} > communication {c}"
+    );
 }

@@ -184,7 +184,7 @@ fn a_resumed_single_cell_run_continues_the_probe_histories() {
         }
         let first = run_loaded(&loaded, &run(&dir, every, Some(rule)));
         if signalled {
-            let e = first.err().expect("the signalled run stops early");
+            let e = first.expect_err("the signalled run stops early");
             let c = e.downcast_ref::<csph::driver::Checkpointed>().expect("a checkpoint");
             assert_eq!(c.step, 1, "{e}");
         } else {
