@@ -47,6 +47,9 @@ pub enum BenchMode {
     /// Speed: particle-steps per second on one core (3D Sedov and 2D Gresho, ≥ 100k
     /// particles), median over repetitions, `throughput.csv`.
     Throughput(ThroughputArgs),
+    /// Communication/computation overlap: exchange strategy × network × emulated ranks ×
+    /// cells per rank on a scene, `overlap.csv` and plots against the halo/own ratio.
+    Overlap(crate::study::OverlapArgs),
 }
 
 /// Options every benchmark takes.
@@ -77,6 +80,7 @@ pub struct ThroughputArgs {
 /// Runs the benchmark `args` names; results go to its `--out` folder and stdout.
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.mode {
+        BenchMode::Overlap(o) => crate::study::run(o),
         BenchMode::Precision(common) => {
             let rows = precision(common)?;
             let failures = rows.iter().filter(|r| r.failure.is_some()).count();

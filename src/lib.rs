@@ -65,4 +65,5 @@ pub mod probes;
 pub mod resume;
 pub mod run;
 pub mod scene;
+pub mod study;
 pub mod validate;
