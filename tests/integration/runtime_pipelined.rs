@@ -153,7 +153,8 @@ fn balancing_on_pair_counts_is_reproducible_bit_for_bit() {
         None,
     );
     let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    // the load columns (step, time, imbalance, then the cells' loads; not the timings)
+    // the load columns (step, time, imbalance, then the cells' loads; not the timings, nor
+    // the overlap books, which are timings too)
     let loads = |out: &Path| -> Vec<String> {
         let t = read(&out.join("load.csv"));
         let head: Vec<&str> = t.lines().next().expect("header").split(',').collect();
@@ -162,7 +163,16 @@ fn balancing_on_pair_counts_is_reproducible_bit_for_bit() {
             .map(|l| {
                 l.split(',')
                     .zip(&head)
-                    .filter(|(_, h)| !matches!(**h, "emulated_share" | "rank_imbalance"))
+                    .filter(|(_, h)| {
+                        !matches!(
+                            **h,
+                            "emulated_share"
+                                | "rank_imbalance"
+                                | "hidden_fraction"
+                                | "exposed_wait_s"
+                                | "inner_fraction"
+                        )
+                    })
                     .map(|(v, _)| v)
                     .collect::<Vec<_>>()
                     .join(",")
