@@ -53,6 +53,11 @@ pub struct OverlapArgs {
     /// Worker threads of each run.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Repetitions of every run: the table gives the median predicted time per step (the
+    /// emulator charges measured CPU times, which carry the machine's noise) and the
+    /// repetitions' spread.
+    #[arg(long, default_value_t = 1)]
+    pub reps: usize,
 }
 
 /// One run of the study.
@@ -66,6 +71,8 @@ struct Row {
     particles_per_cell: f64,
     halo_own: f64,
     time_per_step_s: f64,
+    /// (max − min) / median of the repetitions' time per step.
+    spread: f64,
     efficiency: f64,
     hidden_fraction: f64,
     exposed_wait_share: f64,
@@ -126,9 +133,15 @@ pub fn run(args: &OverlapArgs) -> Result<()> {
         run_parallel_loaded(&loaded, &opts)
     };
     // one rank, one cell: the speed-up's reference
-    let one = emulated(&network(first, 1.0, 1.0)?, 1, 1, ExchangeStrategy::InnerFirst)?;
-    let t1 = one.emulation.as_ref().map(|e| e.time_per_step(0)).unwrap_or(0.0);
-    let particles = one.outcome.summary.n_particles as f64;
+    let mut ones = Vec::new();
+    let mut particles = 0.0;
+    for _ in 0..args.reps.max(1) {
+        let one = emulated(&network(first, 1.0, 1.0)?, 1, 1, ExchangeStrategy::InnerFirst)?;
+        ones.push(one.emulation.as_ref().map(|e| e.time_per_step(0)).unwrap_or(0.0));
+        particles = one.outcome.summary.n_particles as f64;
+    }
+    ones.sort_by(f64::total_cmp);
+    let t1 = ones[ones.len() / 2];
     let mut rows = Vec::new();
     for (name, ls, bs) in &nets {
         let net = network(name, *ls, *bs)?;
@@ -139,8 +152,17 @@ pub fn run(args: &OverlapArgs) -> Result<()> {
                     continue;
                 }
                 for &ex in &strategies {
-                    let o = emulated(&net, ranks, cells, ex)
-                        .with_context(|| format!("{} on {ranks} ranks, {cells} cells, {}", net.name, ex.name()))?;
+                    let mut reps = Vec::with_capacity(args.reps.max(1));
+                    for _ in 0..args.reps.max(1) {
+                        let o = emulated(&net, ranks, cells, ex).with_context(|| {
+                            format!("{} on {ranks} ranks, {cells} cells, {}", net.name, ex.name())
+                        })?;
+                        let t = o.emulation.as_ref().map(|e| e.time_per_step(0)).unwrap_or(0.0);
+                        reps.push((t, o));
+                    }
+                    reps.sort_by(|a, b| a.0.total_cmp(&b.0));
+                    let (lo, hi) = (reps[0].0, reps[reps.len() - 1].0);
+                    let (_, o) = reps.swap_remove(reps.len() / 2);
                     let Some(em) = o.emulation.as_ref() else {
                         bail!("an emulated run without its report");
                     };
@@ -158,6 +180,7 @@ pub fn run(args: &OverlapArgs) -> Result<()> {
                         particles_per_cell: particles / cells as f64,
                         halo_own: 0.5 * (em.halo_fraction_start + em.halo_fraction_end),
                         time_per_step_s: t,
+                        spread: (hi - lo) / t.max(1e-300),
                         efficiency: em.efficiency(0..usize::MAX),
                         hidden_fraction: f("hidden_fraction"),
                         exposed_wait_share: f("exposed_wait_s") / (cells as f64 * t * steps).max(1e-300),
@@ -213,6 +236,7 @@ fn write_table(dir: &Path, rows: &[Row], t1: f64) -> Result<()> {
         "particles_per_cell",
         "halo_own",
         "time_per_step_s",
+        "spread",
         "speedup",
         "efficiency",
         "vs_blocking",
@@ -237,6 +261,7 @@ fn write_table(dir: &Path, rows: &[Row], t1: f64) -> Result<()> {
             format!("{:.1}", r.particles_per_cell),
             format!("{:.4}", r.halo_own),
             format!("{:.4e}", r.time_per_step_s),
+            format!("{:.3}", r.spread),
             format!("{:.3}", t1 / r.time_per_step_s.max(1e-300)),
             format!("{:.4}", r.efficiency),
             vs,
