@@ -7,7 +7,10 @@
 //! * [`models`] — turns a scene's method choice into one monomorphised model set.
 //! * [`driver`] — what both drivers share: one set-up, one time-step schedule, one finish.
 //! * [`run`] — the single-cell driver; [`parallel`] — the Voronoi-cell driver (threads, MPI
-//!   ranks or emulated ranks), with checkpoints and `csph resume`.
+//!   ranks or emulated ranks); both write checkpoints and stop early on a signal or a
+//!   `--time-limit` ([`csph_runtime::stop`]), and [`resume`] continues either from a
+//!   checkpoint on any decomposition.
+//! * [`study`] — `csph bench overlap`: the exchange-strategy × network × ranks study.
 //! * [`probes`] — time histories of single particles (VISAR-style records).
 //! * [`validate`] — errors against the exact solution a scene declares.
 //! * [`output`] — CSV, VTK (.vtu/.pvd), JSON summary and PNG plots.
