@@ -154,9 +154,8 @@ pub fn run(args: &OverlapArgs) -> Result<()> {
                 for &ex in &strategies {
                     let mut reps = Vec::with_capacity(args.reps.max(1));
                     for _ in 0..args.reps.max(1) {
-                        let o = emulated(&net, ranks, cells, ex).with_context(|| {
-                            format!("{} on {ranks} ranks, {cells} cells, {}", net.name, ex.name())
-                        })?;
+                        let o = emulated(&net, ranks, cells, ex)
+                            .with_context(|| format!("{} on {ranks} ranks, {cells} cells, {}", net.name, ex.name()))?;
                         let t = o.emulation.as_ref().map(|e| e.time_per_step(0)).unwrap_or(0.0);
                         reps.push((t, o));
                     }

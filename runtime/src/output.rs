@@ -198,6 +198,8 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
     .map(String::from)
     .to_vec();
     header.extend((0..n).map(|c| format!("L_{c}")));
+    // each cell's hidden-communication fraction over the window
+    header.extend((0..n).map(|c| format!("H_{c}")));
     let records = rows.iter().map(|r| {
         let mut f = vec![
             r.step.to_string(),
@@ -216,6 +218,10 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
         f.push(format!("{:e}", o.exposed_wait_s));
         f.push(format!("{:.6}", o.inner_fraction()));
         f.extend(r.load.iter().map(|l| format!("{l:.6}")));
+        f.extend((0..n).map(|c| {
+            let h = r.overlap.get(c).map(|o| o.hidden_fraction()).unwrap_or(0.0);
+            format!("{h:.6}")
+        }));
         f
     });
     csv_text(std::iter::once(header).chain(records))

@@ -164,14 +164,15 @@ fn balancing_on_pair_counts_is_reproducible_bit_for_bit() {
                 l.split(',')
                     .zip(&head)
                     .filter(|(_, h)| {
-                        !matches!(
-                            **h,
-                            "emulated_share"
-                                | "rank_imbalance"
-                                | "hidden_fraction"
-                                | "exposed_wait_s"
-                                | "inner_fraction"
-                        )
+                        !(h.starts_with("H_")
+                            || matches!(
+                                **h,
+                                "emulated_share"
+                                    | "rank_imbalance"
+                                    | "hidden_fraction"
+                                    | "exposed_wait_s"
+                                    | "inner_fraction"
+                            ))
                     })
                     .map(|(v, _)| v)
                     .collect::<Vec<_>>()
