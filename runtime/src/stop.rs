@@ -205,7 +205,7 @@ mod tests {
         let r = StopRule::new(None).with_checkpoint_bytes(50e6);
         assert!((r.checkpoint_cost_s() - 1.0).abs() < 1e-12);
         let m = r.margin_s(&pace);
-        assert!(m >= 3.0 * 0.02 + 2.0 + MARGIN_FLOOR_S && m < 4.0, "{m}");
+        assert!((3.0 * 0.02 + 2.0 + MARGIN_FLOOR_S..4.0).contains(&m), "{m}");
         r.record_checkpoint(0.25);
         assert!((r.checkpoint_cost_s() - 0.25).abs() < 1e-12);
     }
