@@ -41,17 +41,8 @@ pub fn run_file(path: &Path, opts: &RunOptions) -> Result<RunOutcome> {
 
 /// Runs an already loaded scene.
 pub fn run_loaded(loaded: &LoadedScene, opts: &RunOptions) -> Result<RunOutcome> {
-    let setup = Setup::new(loaded)?;
     let out = open_outputs(loaded, opts, true)?;
-    dispatch_scene(
-        &setup,
-        Simulate {
-            setup: &setup,
-            opts,
-            out,
-            from: None,
-        },
-    )
+    simulate_loaded(loaded, opts, out, None)
 }
 
 /// Continues on the single-cell driver the run whose checkpoint is `checkpoint` (a scene
@@ -64,6 +55,16 @@ pub fn resume_loaded(
     checkpoint: &Path,
     out: Option<OutputDir>,
 ) -> Result<RunOutcome> {
+    simulate_loaded(loaded, opts, out, Some(checkpoint))
+}
+
+/// The single-cell run of `loaded`, from the start or from a checkpoint.
+fn simulate_loaded(
+    loaded: &LoadedScene,
+    opts: &RunOptions,
+    out: Option<OutputDir>,
+    from: Option<&Path>,
+) -> Result<RunOutcome> {
     let setup = Setup::new(loaded)?;
     dispatch_scene(
         &setup,
@@ -71,7 +72,7 @@ pub fn resume_loaded(
             setup: &setup,
             opts,
             out,
-            from: Some(checkpoint),
+            from,
         },
     )
 }
@@ -305,9 +306,8 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
                 &probes,
                 scene_fingerprint,
                 ce,
+                wall_before + wall0.elapsed().as_secs_f64(),
             );
-            let mut ck = ck;
-            ck.state.wall_s = wall_before + wall0.elapsed().as_secs_f64();
             if tx.send(Job::Checkpoint(Box::new(ck))).is_err() {
                 writer_stopped = true;
                 break;
@@ -422,8 +422,9 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     )
 }
 
-/// The single-cell run's checkpoint before the step `(t, dt)`: the runtime's format with
-/// one cell, and the stepper's state, from which the run continues bitwise.
+/// The single-cell run's checkpoint before the step `(t, dt)`, `wall_s` into the run: the
+/// runtime's format with one cell, and the stepper's state, from which the run continues
+/// bitwise.
 #[allow(clippy::too_many_arguments)]
 fn serial_checkpoint<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts: &Particles<D>,
@@ -434,6 +435,7 @@ fn serial_checkpoint<const D: usize, K: Kernel, S: PairScheme<D>>(
     probes: &crate::probes::Probes,
     scene: u64,
     checkpoint_every: u64,
+    wall_s: f64,
 ) -> Checkpoint<D> {
     let stats = stepper.stats;
     let n = parts.len().max(1) as f64;
@@ -445,6 +447,7 @@ fn serial_checkpoint<const D: usize, K: Kernel, S: PairScheme<D>>(
     state.n_out = schedule.snapshots();
     state.start_totals = Some(*start);
     state.rebuilds = stats.rebuilds;
+    state.wall_s = wall_s;
     (state.probe_rows, state.probe_next) = probes.state();
     state.next = Some(StepCommand::continuing(stats.steps + 1, dt, !probes.is_empty()));
     Checkpoint {

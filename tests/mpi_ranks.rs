@@ -199,40 +199,41 @@ fn cells_that_move_between_ranks_change_no_number() {
     assert!(moved > 0.0, "no cell moved between the ranks: {rows:?}");
 }
 
+/// The small Sedov blast on 2 ranks, 4 flow cells, a checkpoint every 7 steps (and `extra`
+/// flags), run twice: into `whole` and into `ck` (whose last checkpoint a test resumes).
+fn two_rank_runs(whole: &Path, ck: &Path, extra: &[&str]) {
+    let base = [
+        "run",
+        "inputs/sedov2d.toml",
+        "--quiet",
+        "--set",
+        "lattice.spacing=0.025",
+        "--set",
+        "t_end=0.01",
+        "--cells",
+        "4",
+        "--decomposition",
+        "flow",
+        "--checkpoint-every",
+        "7",
+    ];
+    for out in [whole, ck] {
+        let mut m = mpirun();
+        m.args(["-np", "2", csph()])
+            .args(base)
+            .args(extra)
+            .arg("--out")
+            .arg(out);
+        let o = run_with_limit(m, Duration::from_secs(180));
+        assert!(o.status.success(), "mpirun -np 2 run failed\n{}", text(&o));
+    }
+}
+
 #[test]
 fn a_run_resumed_under_mpi_equals_the_uninterrupted_run() {
     let dir = scratch("resume");
     let (whole, ck) = (dir.join("whole"), dir.join("ck"));
-    let args = |out: &Path| -> Vec<String> {
-        [
-            "run",
-            "inputs/sedov2d.toml",
-            "--quiet",
-            "--set",
-            "lattice.spacing=0.025",
-            "--set",
-            "t_end=0.01",
-            "--cells",
-            "4",
-            "--decomposition",
-            "flow",
-            "--balance-every",
-            "3",
-            "--checkpoint-every",
-            "7",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.display().to_string()])
-        .collect()
-    };
-    for out in [&whole, &ck] {
-        let mut m = mpirun();
-        m.args(["-np", "2", csph()]).args(args(out));
-        let o = run_with_limit(m, Duration::from_secs(180));
-        assert!(o.status.success(), "mpirun -np 2 run failed\n{}", text(&o));
-    }
+    two_rank_runs(&whole, &ck, &["--balance-every", "3"]);
     assert!(ck.join("checkpoint.bin").exists(), "no checkpoint written");
     // the second run's folder holds its last checkpoint; resuming it on 2 ranks redoes the
     // steps after it and rewrites final.csv
@@ -254,34 +255,7 @@ fn a_run_resumed_under_mpi_equals_the_uninterrupted_run() {
 fn a_run_checkpointed_on_two_ranks_resumes_on_four() {
     let dir = scratch("resume-2-4");
     let (whole, ck) = (dir.join("whole"), dir.join("ck"));
-    let args = |out: &Path| -> Vec<String> {
-        [
-            "run",
-            "inputs/sedov2d.toml",
-            "--quiet",
-            "--set",
-            "lattice.spacing=0.025",
-            "--set",
-            "t_end=0.01",
-            "--cells",
-            "4",
-            "--decomposition",
-            "flow",
-            "--checkpoint-every",
-            "7",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.display().to_string()])
-        .collect()
-    };
-    for out in [&whole, &ck] {
-        let mut m = mpirun();
-        m.args(["-np", "2", csph()]).args(args(out));
-        let o = run_with_limit(m, Duration::from_secs(180));
-        assert!(o.status.success(), "mpirun -np 2 run failed\n{}", text(&o));
-    }
+    two_rank_runs(&whole, &ck, &[]);
     std::fs::remove_file(ck.join("final.csv")).expect("final.csv");
     let mut m = mpirun();
     m.args(["-np", "4", csph(), "resume", &ck.display().to_string(), "--cells", "8"])

@@ -774,24 +774,35 @@ impl<const D: usize> CoordinatorState<D> {
 }
 
 impl<const D: usize> StepCommand<D> {
-    /// The command of step `step` (of size `dt`) with which a run continues from a
-    /// checkpoint of the single-cell driver: a rebuild, totals and probe samples wanted.
-    pub fn continuing(step: u64, dt: f64, probes: bool) -> Self {
+    /// The command of step `step` that does nothing but step: no rebuild, snapshot,
+    /// checkpoint or probe; totals wanted.
+    pub fn plain(step: u64) -> Self {
         StepCommand {
             step,
-            dt,
-            rebuild: true,
+            dt: 0.0,
+            rebuild: false,
             generators: None,
             snapshot: None,
             checkpoint: false,
             want_totals: true,
             stop: false,
             placement: None,
-            probe: probes,
+            probe: false,
             redo: None,
             band_hint: None,
             frame_velocity: None,
             late: false,
+        }
+    }
+
+    /// The command of step `step` (of size `dt`) with which a run continues from a
+    /// checkpoint of the single-cell driver: a rebuild, totals and probe samples wanted.
+    pub fn continuing(step: u64, dt: f64, probes: bool) -> Self {
+        StepCommand {
+            dt,
+            rebuild: true,
+            probe: probes,
+            ..Self::plain(step)
         }
     }
 }

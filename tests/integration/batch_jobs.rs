@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::common::final_csv::max_diff as final_csv_diff;
+use crate::common::{csph, stderr};
 use csph::output::Snapshot;
 use csph::parallel::{ParallelOptions, run_parallel_loaded};
 use csph::resume::{ResumeOptions, resume};
@@ -20,19 +22,6 @@ fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("csph-batch-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-fn csph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_csph"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("the csph binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn s(p: &Path) -> &str {
@@ -429,30 +418,6 @@ fn bad_batch_flags_are_clear_errors() {
         assert_eq!(o.status.code(), Some(2), "{flags:?} accepted");
         assert!(stderr(&o).contains(want), "{flags:?}: {}", stderr(&o));
     }
-}
-
-/// Largest relative difference of the `rho` and `e` columns of two `final.csv` files.
-fn final_csv_diff(a: &Path, b: &Path) -> f64 {
-    let table = |p: &Path| -> (Vec<String>, Vec<Vec<f64>>) {
-        let text = String::from_utf8(read(p)).expect("utf8");
-        let mut lines = text.lines();
-        let head = lines.next().expect("header").split(',').map(str::to_string).collect();
-        let rows = lines
-            .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
-            .collect();
-        (head, rows)
-    };
-    let ((ha, ra), (hb, rb)) = (table(a), table(b));
-    assert_eq!(ha, hb);
-    assert_eq!(ra.len(), rb.len());
-    let mut worst: f64 = 0.0;
-    for name in ["rho", "e"] {
-        let k = ha.iter().position(|h| h == name).expect("column");
-        for (x, y) in ra.iter().zip(&rb) {
-            worst = worst.max((x[k] - y[k]).abs() / x[k].abs().max(1e-300));
-        }
-    }
-    worst
 }
 
 /// The Slurm example chains jobs: with stand-ins for `srun`, `squeue`, `scontrol` and

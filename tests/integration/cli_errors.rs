@@ -3,16 +3,9 @@
 //! cell and particle for a run that fails mid-way).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn csph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_csph"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("the csph binary runs")
-}
+use crate::common::{csph, stderr};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
@@ -27,10 +20,6 @@ fn sod_variant(name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let path = scratch(name).join("scene.toml");
     std::fs::write(&path, edit(text)).expect("write scene");
     path
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn line_of(path: &Path, needle: &str) -> usize {

@@ -3,6 +3,7 @@
 use csph::run::{RunOptions, RunOutcome, run_loaded};
 use csph::scene::load_scene;
 use std::path::Path;
+use std::process::{Command, Output};
 
 #[path = "../support/final_csv.rs"]
 pub mod final_csv;
@@ -21,4 +22,19 @@ pub fn run_bundled(scene: &str, overrides: &[&str]) -> RunOutcome {
         },
     )
     .unwrap_or_else(|e| panic!("{scene} {overrides:?}: {e:#}"))
+}
+
+/// Runs the `csph` binary with `args` in the repository root (log level `warn`).
+pub fn csph(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_csph"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("the csph binary runs")
+}
+
+/// A run's standard error as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
 }

@@ -15,27 +15,6 @@ use crate::message::{EarlyReport, Message, StepCommand, StepReport};
 use crate::timeline;
 use crate::transport::Transport;
 
-/// The command of step `step` that does nothing but step: no rebuild, snapshot, checkpoint
-/// or probe; totals wanted.
-fn plain_command<const D: usize>(step: u64) -> StepCommand<D> {
-    StepCommand {
-        step,
-        dt: 0.0,
-        rebuild: false,
-        generators: None,
-        snapshot: None,
-        checkpoint: false,
-        want_totals: true,
-        stop: false,
-        placement: None,
-        probe: false,
-        redo: None,
-        band_hint: None,
-        frame_velocity: None,
-        late: false,
-    }
-}
-
 impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// The first command of the run: a resumed run's stored one, or else the initial pass
     /// (step 0: a rebuild on the starting generators, no time step).
@@ -46,7 +25,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
                 rebuild: true,
                 generators: Some(self.state.generators.clone()),
                 probe: !self.probes.is_empty(),
-                ..plain_command(0)
+                ..StepCommand::plain(0)
             },
         }
     }
@@ -123,7 +102,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     ) -> Result<StepCommand<D>, CoordinatorError> {
         let mut cmd = StepCommand {
             snapshot: self.snapshot_due(),
-            ..plain_command(self.state.step + 1)
+            ..StepCommand::plain(self.state.step + 1)
         };
         if self.run_ends() {
             cmd.stop = true;
