@@ -321,6 +321,15 @@ pub fn thread_cpu_and_wait() -> Option<(f64, f64)> {
     Some((on_cpu * 1e-9, waiting * 1e-9))
 }
 
+/// The process's peak resident set so far (`VmHWM` of `/proc/self/status`), bytes; `None`
+/// where the file does not exist (not Linux).
+pub fn peak_rss_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 /// Runs `f`; returns its result with the on-CPU time and the run-queue wait it took.
 fn with_cpu_time<T>(f: impl FnOnce() -> T) -> (T, Option<(f64, f64)>) {
     let before = thread_cpu_and_wait();

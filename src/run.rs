@@ -250,6 +250,7 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     let n = parts.len() as f64;
     tracing::info!(scene = %origin, particles = parts.len(), method = %setup.choice.label(), "run starts");
     let wall0 = Instant::now();
+    let cpu0 = crate::bench::thread_cpu_and_wait();
     let mut failure = None;
     let mut writer_stopped = false;
     // the next step's size when it was taken from the predicted state (pipelined dt)
@@ -354,6 +355,10 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     }
     // over every job of the run
     let wall_s = wall_before + wall0.elapsed().as_secs_f64();
+    let peak_rss = crate::bench::peak_rss_bytes();
+    let loop_cpu = cpu0
+        .zip(crate::bench::thread_cpu_and_wait())
+        .map(|(b, a)| (a.0 - b.0, a.1 - b.1));
     drop(tx);
     let writer_result = writer
         .map(|w| w.join().map_err(|_| anyhow!("the output writer panicked"))?)
@@ -406,6 +411,26 @@ fn simulate<const D: usize, K: Kernel, S: PairScheme<D>>(
     extra.insert("rebuilds".into(), stats.rebuilds.into());
     extra.insert("pairs".into(), stats.pairs.into());
     extra.insert("cells".into(), 1.into());
+    // where this run's steps went (seconds per phase, wall clock) and their pair work
+    let prof = &stepper.profile;
+    let phases: serde_json::Map<String, serde_json::Value> = csph_physics::stepper::StepProfile::PHASES
+        .iter()
+        .zip(prof.seconds)
+        .map(|(k, s)| (k.to_string(), s.into()))
+        .collect();
+    extra.insert("phase_s".into(), phases.into());
+    extra.insert("interactions".into(), prof.interactions.into());
+    extra.insert("listed_pairs".into(), prof.listed.into());
+    if let Some((cpu, wait)) = loop_cpu {
+        // the stepping loop's thread only (the writer thread is not in it)
+        extra.insert("loop_cpu_s".into(), cpu.into());
+        extra.insert("loop_wait_s".into(), wait.into());
+    }
+    if let Some(b) = peak_rss {
+        // the process's high-water mark up to the end of the stepping loop (set-up included,
+        // the final outputs not)
+        extra.insert("peak_rss_bytes".into(), b.into());
+    }
     if stats.wall_work != 0.0 {
         // the pistons' work on the matter (the energy balance is E = E0 + W)
         extra.insert("wall_work".into(), stats.wall_work.into());

@@ -164,6 +164,36 @@ pub struct StepperStats {
     pub wall_work: f64,
 }
 
+/// Where the single-cell driver's steps spend their time, and how much pair work they do
+/// (for the throughput benchmark; not checkpointed, not part of the results).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepProfile {
+    /// Seconds in each phase of [`Stepper::step`], in the order of [`StepProfile::PHASES`].
+    pub seconds: [f64; 6],
+    /// Pair interactions evaluated by the force passes: pairs inside the kernel support,
+    /// each counted once (own–own and own–image pairs).
+    pub interactions: u64,
+    /// Pairs of the list the force passes walked (inside the support or only within the
+    /// skin).
+    pub listed: u64,
+}
+
+impl StepProfile {
+    /// Names of the phases: the half kick and drift; the two equation-of-state updates;
+    /// the pair-list test and rebuild (or the refresh of periodic images); the pre-pass
+    /// (gradients, correction matrices); the force pass; the closing half kick.
+    pub const PHASES: [&'static str; 6] = ["drift", "state", "neighbours", "prepass", "forces", "kick"];
+}
+
+/// Seconds since `t`, and `t` reset to now.
+#[inline]
+fn lap(t: &mut std::time::Instant) -> f64 {
+    let now = std::time::Instant::now();
+    let s = (now - *t).as_secs_f64();
+    *t = now;
+    s
+}
+
 /// Owns the scratch of a time step (pair lists, periodic images, half-step values); the
 /// particle state lives in [`Particles`].
 pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
@@ -186,6 +216,8 @@ pub struct Stepper<const D: usize, K: Kernel, S: PairScheme<D>> {
     time: f64,
     /// Counters.
     pub stats: StepperStats,
+    /// Time per phase and pair work of the steps taken by [`Self::step`].
+    pub profile: StepProfile,
     cells: CellList<D>,
     pairs: Vec<[u32; 2]>,
     ghost_pairs: Vec<[u32; 2]>,
@@ -297,6 +329,7 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             walls,
             time: 0.0,
             stats: StepperStats::default(),
+            profile: StepProfile::default(),
             cells: CellList::new(),
             pairs: Vec::new(),
             ghost_pairs: Vec::new(),
@@ -557,13 +590,28 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
         dt: f64,
         predict: bool,
     ) -> Result<Option<(f64, usize)>, PhysicsError> {
+        let mut t = std::time::Instant::now();
+        let mut sec = [0.0; 6];
         self.kick_drift(p, dt);
+        sec[0] = lap(&mut t);
         self.update_state(p)?;
         let next = predict.then(|| self.max_dt(p));
+        sec[1] = lap(&mut t);
         self.prepare_neighbours(p)?;
-        self.compute_rates(p);
+        sec[2] = lap(&mut t);
+        if self.needs_prepass() {
+            self.gradients_local(p);
+        }
+        sec[3] = lap(&mut t);
+        self.forces_local(p);
+        self.finish_forces(p);
+        sec[4] = lap(&mut t);
         self.kick(p, dt);
         self.update_state(p)?;
+        sec[5] = lap(&mut t);
+        for (a, b) in self.profile.seconds.iter_mut().zip(sec) {
+            *a += b;
+        }
         self.stats.steps += 1;
         Ok(next)
     }
@@ -1084,8 +1132,8 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
                 .get_or_insert_with(Default::default)
                 .clear(w_self, vol, uncalibrated);
         }
-        scheme::forces_own(&self.kernel, &self.scheme, &self.mats, p, &self.pairs);
-        scheme::forces_halo(
+        let own = scheme::forces_own(&self.kernel, &self.scheme, &self.mats, p, &self.pairs);
+        let images = scheme::forces_halo(
             &self.kernel,
             &self.scheme,
             &self.mats,
@@ -1093,6 +1141,8 @@ impl<const D: usize, K: Kernel, S: PairScheme<D>> Stepper<D, K, S> {
             &self.ghosts,
             &self.ghost_pairs,
         );
+        self.profile.interactions += (own + images) as u64;
+        self.profile.listed += (self.pairs.len() + self.ghost_pairs.len()) as u64;
         for w in &self.walls {
             w.apply(&p.x, &mut p.dvdt);
         }

@@ -327,14 +327,15 @@ fn scheme_gradient<const D: usize>(
 }
 
 /// Force pass over own–own pairs (i < j, both updated). Rates are accumulated (call
-/// [`Particles::zero_rates`] first). `mats` holds the per-material constants.
+/// [`Particles::zero_rates`] first). `mats` holds the per-material constants. Returns the
+/// number of pairs inside the kernel support (the pair interactions evaluated).
 pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
     kernel: &K,
     scheme: &S,
     mats: &MaterialTable,
     parts: &mut Particles<D>,
     pairs: &[[u32; 2]],
-) {
+) -> usize {
     if parts.solid.is_some() {
         return solid::forces_own_solid(kernel, scheme, mats, parts, pairs);
     }
@@ -343,6 +344,7 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
     let mut sums = parts.kernel_sums.take();
+    let mut count = 0;
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
         let Some((dx, r, inv_r, grad_w, h_ij)) =
@@ -350,6 +352,7 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
         else {
             continue;
         };
+        count += 1;
         let kc = parts.kcorr.as_deref();
         let g = scheme_gradient(S::CORRECTED, grad_w, kc.map(|l| &l[i]), kc.map(|l| &l[j]));
         let si = own_side(parts, mats, i, S::RECONSTRUCTS);
@@ -376,9 +379,11 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
+    count
 }
 
-/// Force pass over own–halo pairs `(i, k)`: only the own particle `i` is updated.
+/// Force pass over own–halo pairs `(i, k)`: only the own particle `i` is updated. Returns
+/// the number of pairs inside the kernel support.
 pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
     kernel: &K,
     scheme: &S,
@@ -386,7 +391,7 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts: &mut Particles<D>,
     halo: &Halo<D>,
     pairs: &[[u32; 2]],
-) {
+) -> usize {
     if parts.solid.is_some() {
         return solid::forces_halo_solid(kernel, scheme, mats, parts, halo, pairs);
     }
@@ -395,12 +400,14 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
     let mut sums = parts.kernel_sums.take();
+    let mut count = 0;
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let Some((dx, r, inv_r, grad_w, h_ij)) = pair_geometry(kernel, &parts.x[i], &halo.x[k], parts.h[i], halo.h[k])
         else {
             continue;
         };
+        count += 1;
         let g = scheme_gradient(
             S::CORRECTED,
             grad_w,
@@ -425,6 +432,7 @@ pub fn forces_halo<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.drhodt = drhodt;
     parts.dedt = dedt;
     parts.vsig = vsig;
+    count
 }
 
 /// Pre-pass over own–own pairs: accumulates the raw gradients

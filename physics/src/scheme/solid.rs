@@ -503,9 +503,9 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     mats: &MaterialTable,
     parts: &mut Particles<D>,
     pairs: &[[u32; 2]],
-) {
+) -> usize {
     let Some(mut sf) = parts.solid.take() else {
-        return;
+        return 0;
     };
     size_bond_counters(mats, &mut sf, parts.x.len());
     let counting = !sf.bonds.is_empty();
@@ -527,6 +527,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut dedt = std::mem::take(&mut parts.dedt);
     let mut vsig = std::mem::take(&mut parts.vsig);
     let mut sums = parts.kernel_sums.take();
+    let mut count = 0;
     for &[i, j] in pairs {
         let (i, j) = (i as usize, j as usize);
         let tensors = (kh.map(|k| &k[i]), kh.map(|k| &k[j]));
@@ -535,6 +536,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         else {
             continue;
         };
+        count += 1;
         let art = (eps > 0.0).then(|| (art_r[i] + art_r[j]) * art_factor(kernel, mats, r, h_ij));
         let kc = parts.kcorr.as_deref();
         let g = scheme_gradient(S::CORRECTED, grad_w, kc.map(|l| &l[i]), kc.map(|l| &l[j]));
@@ -587,6 +589,7 @@ pub(super) fn forces_own_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.dedt = dedt;
     parts.vsig = vsig;
     parts.solid = Some(sf);
+    count
 }
 
 /// Force pass over own–halo pairs of a solid scene (own side only).
@@ -597,9 +600,9 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts: &mut Particles<D>,
     halo: &Halo<D>,
     pairs: &[[u32; 2]],
-) {
+) -> usize {
     let Some(mut sf) = parts.solid.take() else {
-        return;
+        return 0;
     };
     size_bond_counters(mats, &mut sf, parts.x.len());
     let counting = !sf.bonds.is_empty();
@@ -632,6 +635,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         && halo.f_def.len() == halo.len();
     let kh = crate::store::full_column(&sf.kernel_h, parts.len());
     let mut sums = parts.kernel_sums.take();
+    let mut count = 0;
     for &[i, k] in pairs {
         let (i, k) = (i as usize, k as usize);
         let tensors = (kh.map(|t| &t[i]), halo.kernel_h.get(k));
@@ -640,6 +644,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
         else {
             continue;
         };
+        count += 1;
         let art = (eps > 0.0).then(|| (art_own[i] + art_halo[k]) * art_factor(kernel, mats, r, h_ij));
         let g = scheme_gradient(
             S::CORRECTED,
@@ -687,6 +692,7 @@ pub(super) fn forces_halo_solid<const D: usize, K: Kernel, S: PairScheme<D>>(
     parts.dedt = dedt;
     parts.vsig = vsig;
     parts.solid = Some(sf);
+    count
 }
 
 #[cfg(test)]
