@@ -92,17 +92,42 @@ pub fn follows_kernel_sum(shepard: f64, spread: f64) -> bool {
 /// Fixed-point unit of the kernel sums: `2⁶⁴`.
 const UNIT: f64 = 18_446_744_073_709_551_616.0;
 
-/// A dimensionless pair term as an exact fixed-point integer.
+/// A dimensionless pair term as an exact fixed-point integer: `trunc(x · 2⁶⁴)`.
+///
+/// For `|x| < 2⁵³` it is formed from three 64-bit truncations (`x = a + 2⁻³²(b + 2⁻³² c')`
+/// with every part of the sign of `x`, each step exact), which costs a few instructions where
+/// the compiler's `f64 → i128` conversion is a library call; larger values (never a kernel
+/// term) and NaN take that call.
 #[inline(always)]
 fn fixed(x: f64) -> i128 {
-    (x * UNIT) as i128
+    const TWO_32: f64 = 4_294_967_296.0;
+    if x.is_nan() || x.abs() >= 9.0e15 {
+        return (x * UNIT) as i128;
+    }
+    let a = x as i64;
+    let s1 = (x - a as f64) * TWO_32;
+    let b = s1 as i64;
+    let c = ((s1 - b as f64) * TWO_32) as i64;
+    ((a as i128) << 64) + ((b as i128) << 32) + c as i128
+}
+
+/// Fixed-point unit of the number-density sum: `2⁵²` of `W(0, h_i)`.
+const NUMBER_UNIT: f64 = 4_503_599_627_370_496.0;
+
+/// A number-density term `W_ij / W(0, h_i)` as a fixed-point integer, `trunc(x · 2⁵²)`: one
+/// 64-bit conversion (a term is below 2³ — `h_ij ≥ h_i/2` — far from the 2¹¹ at which the
+/// conversion saturates; NaN gives 0). Resolution 2⁻⁵² of the particle's own `W(0, h_i)`, as
+/// fine as an `f64` sum of terms of order 1.
+#[inline(always)]
+fn number_term(x: f64) -> i128 {
+    (x * NUMBER_UNIT) as i64 as i128
 }
 
 /// Per-particle sums of one force pass, accumulated pair by pair (scratch: sized and cleared
 /// with the rates, read once all pairs are in).
 ///
-/// The sums are integers (fixed point, `2⁻⁶⁴` of each particle's own scale: `W(0, h_i)` for
-/// the number density, 1 for the Shepard sum, `m_i/ρ_i` for the volumes' second moment), so
+/// The sums are integers (fixed point: `2⁻⁵²` of `W(0, h_i)` for the number density, `2⁻⁶⁴`
+/// of 1 for the Shepard sum and of `m_i/ρ_i` for the volumes' second moment), so
 /// their value does not depend on the order in which own pairs, periodic images and the
 /// halos of neighbour cells are added: a kernel sum's last bits would otherwise differ
 /// between decompositions, where the continuity rate of a body in rigid motion is exactly
@@ -155,7 +180,7 @@ impl KernelSums {
     /// `vol_j = m_j/ρ_j`.
     #[inline(always)]
     pub fn add(&mut self, i: usize, w: f64, vol_j: f64) {
-        self.number[i] += fixed(w * self.inv_w0[i]);
+        self.number[i] += number_term(w * self.inv_w0[i]);
         if self.moments {
             self.shepard[i] += fixed(vol_j * w);
             self.volume_sq[i] += fixed(vol_j * vol_j * w * self.inv_vol[i]);
@@ -181,7 +206,7 @@ impl KernelSums {
     #[inline]
     pub fn of(&self, i: usize, w_self: f64, vol_i: f64) -> (f64, f64) {
         (
-            w_self * (1.0 + Self::float(self.number[i])),
+            w_self * (1.0 + self.number[i] as f64 / NUMBER_UNIT),
             Self::float(self.shepard[i]) + vol_i * w_self,
         )
     }
@@ -212,6 +237,40 @@ pub fn anchored(number: f64, kappa: f64, mass: f64, rho_continuity: f64) -> f64 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fast_fixed_point_conversion_is_the_exact_truncation() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed
+        };
+        let mut values = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            2f64.powi(-64),
+            -(2f64.powi(-70)),
+            8.9e15,
+            -8.9e15,
+            1e20,
+        ];
+        for _ in 0..100_000 {
+            let bits = next();
+            // mantissa and sign at random, exponents from 2^-80 to 2^50
+            let e = (bits % 131) as i32 - 80;
+            let m = 1.0 + (next() >> 12) as f64 / (1u64 << 52) as f64;
+            let x = m * 2f64.powi(e) * if bits & (1 << 63) != 0 { -1.0 } else { 1.0 };
+            values.push(x);
+            values.push(x.trunc());
+        }
+        for x in values {
+            assert_eq!(fixed(x), (x * UNIT) as i128, "{x:e}");
+        }
+        assert_eq!(fixed(f64::NAN), 0);
+    }
 
     #[test]
     fn only_uniform_starts_follow_the_kernel_sum() {

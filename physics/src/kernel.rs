@@ -35,6 +35,7 @@
 //! Preconditions (not checked, these are hot-path functions): `h` finite and
 //! `> 0`, `r ≥ 0`. For `r ≥ SUPPORT · h` every function returns exactly zero.
 
+use crate::lanes::{F4, LANES};
 use std::f64::consts::PI;
 
 use crate::Vector;
@@ -73,6 +74,19 @@ pub trait Kernel: Copy + Send + Sync + std::fmt::Debug + 'static {
 
     /// Both `(W, ∂W/∂r)` at once, sharing the powers of `1/h` (the pair loop calls this).
     fn w_dw<const D: usize>(&self, r: f64, h: f64) -> (f64, f64);
+
+    /// `(W, ∂W/∂r)` of four pairs, each lane bitwise [`Self::w`] and [`Self::dw`] (the
+    /// vectorised pair loops call this; the default evaluates lane by lane).
+    #[inline(always)]
+    fn w_dw4<const D: usize>(&self, r: F4, h: F4) -> (F4, F4) {
+        let mut w = F4::default();
+        let mut dw = F4::default();
+        for l in 0..LANES {
+            w.0[l] = self.w::<D>(r.0[l], h.0[l]);
+            dw.0[l] = self.dw::<D>(r.0[l], h.0[l]);
+        }
+        (w, dw)
+    }
 
     /// Gradient `∇_x W(|dx|, h) = ∂W/∂r · dx / |dx|` with respect to the first
     /// point, where `dx = x_i − x_j`; zero for `dx = 0`. Exactly antisymmetric:
@@ -161,6 +175,24 @@ impl Kernel for CubicSpline {
         } else {
             (0.0, 0.0)
         }
+    }
+
+    #[inline(always)]
+    fn w_dw4<const D: usize>(&self, r: F4, h: F4) -> (F4, F4) {
+        // the branches of `f` and `df` as selects, in their operation order
+        let inv_h = 1.0 / h;
+        let norm = F4::splat(Self::sigma::<D>()) * inv_h.map(pow_d::<D>);
+        let q = r * inv_h;
+        let t = 2.0 - q;
+        let inner = q.lt(F4::splat(1.0));
+        let outer = q.lt(F4::splat(2.0));
+        let f_in = 1.0 + q * q * (0.75 * q - 1.5);
+        let f_out = 0.25 * t * t * t;
+        let df_in = q * (2.25 * q - 3.0);
+        let df_out = -0.75 * t * t;
+        let f = F4::select(inner, f_in, F4::select(outer, f_out, F4::splat(0.0)));
+        let df = F4::select(inner, df_in, F4::select(outer, df_out, F4::splat(0.0)));
+        (norm * f, norm * inv_h * df)
     }
 }
 

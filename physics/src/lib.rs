@@ -45,6 +45,7 @@ pub mod exact;
 pub mod fragments;
 pub mod halo;
 pub mod kernel;
+pub mod lanes;
 pub mod neighbour;
 pub mod riemann;
 pub mod scheme;

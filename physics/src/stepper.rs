@@ -277,18 +277,20 @@ pub struct BuildState<const D: usize> {
     pub failures: u64,
 }
 
-/// The smoothing length the neighbour search's cells are sized for: the bulk's (twice the
-/// median h), not the few largest h (the search treats those separately), so a blast's hot
-/// centre does not make every cell hold ~20x more candidates.
+/// The smoothing length the neighbour search's cells are sized for: the 90th percentile of
+/// h, so that the cutoff of nine particles in ten fits one cell and a particle of the bulk
+/// searches about the 27 cells around it, not the few largest h (the search treats those
+/// separately), so a blast's hot centre does not make every cell hold ~20x more candidates.
+/// (Twice the median, as before, made a uniform region's search scan ~5x the candidates.)
 fn cell_h(h: &[f64]) -> f64 {
     let h_max = h.iter().cloned().fold(0.0, f64::max);
     if h.is_empty() {
         return h_max;
     }
     let mut hs = h.to_vec();
-    let mid = hs.len() / 2;
-    let (_, median, _) = hs.select_nth_unstable_by(mid, f64::total_cmp);
-    (2.0 * *median).min(h_max)
+    let k = ((hs.len() * 9) / 10).min(hs.len() - 1);
+    let (_, q, _) = hs.select_nth_unstable_by(k, f64::total_cmp);
+    q.min(h_max)
 }
 
 /// The compatible energy update of [`Stepper::kick`] keeps at least this fraction of a

@@ -16,7 +16,8 @@
 //! If both impedances are zero (two cold, pressureless gas particles) the solution is
 //! undefined; the solver then returns the means ½(p_L + p_R), ½(u_L + u_R). NaN inputs give NaN.
 
-use super::{Contact, PairRiemann, Side};
+use super::{Contact, Contact4, PairRiemann, Side, Side4};
+use crate::lanes::F4;
 
 /// Parshikov & Medin (2002) acoustic contact solver.
 #[derive(Clone, Copy, Debug, Default)]
@@ -39,6 +40,24 @@ impl PairRiemann for Acoustic {
         Contact {
             p: p_mean + (0.5 * (zr - zl) * dp + zl * zr * du) * inv,
             u: u_mean + (0.5 * (zl - zr) * du + dp) * inv,
+        }
+    }
+
+    #[inline(always)]
+    fn contact4(&self, left: &Side4, right: &Side4) -> Contact4 {
+        let zl = left.rho * left.c;
+        let zr = right.rho * right.c;
+        let zsum = zl + zr;
+        let u_mean = 0.5 * (left.u + right.u);
+        let p_mean = 0.5 * (left.p + right.p);
+        // lanes with zsum = 0 take the means (their quotient below is not used)
+        let cold = zsum.eq(F4::splat(0.0));
+        let inv = 1.0 / zsum;
+        let du = left.u - right.u;
+        let dp = left.p - right.p;
+        Contact4 {
+            p: F4::select(cold, p_mean, p_mean + (0.5 * (zr - zl) * dp + zl * zr * du) * inv),
+            u: F4::select(cold, u_mean, u_mean + (0.5 * (zl - zr) * du + dp) * inv),
         }
     }
 }

@@ -41,6 +41,8 @@
 mod acoustic;
 mod hllc;
 
+use crate::lanes::{F4, LANES};
+
 pub use acoustic::Acoustic;
 pub use hllc::Hllc;
 
@@ -74,10 +76,58 @@ pub struct Contact {
     pub u: f64,
 }
 
+/// Four [`Side`]s, one per lane.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Side4 {
+    /// Density.
+    pub rho: F4,
+    /// Velocity along e.
+    pub u: F4,
+    /// Pressure.
+    pub p: F4,
+    /// Sound speed.
+    pub c: F4,
+}
+
+impl Side4 {
+    /// Lane `l` as a [`Side`].
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> Side {
+        Side {
+            rho: self.rho.0[l],
+            u: self.u.0[l],
+            p: self.p.0[l],
+            c: self.c.0[l],
+        }
+    }
+}
+
+/// Four [`Contact`]s.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Contact4 {
+    /// Contact pressures.
+    pub p: F4,
+    /// Contact velocities.
+    pub u: F4,
+}
+
 /// A solver for the contact state of a pair Riemann problem (left = i, right = j).
 pub trait PairRiemann: Copy + Send + Sync + 'static {
     /// The contact state between `left` (particle i) and `right` (particle j).
     fn contact(&self, left: &Side, right: &Side) -> Contact;
+
+    /// [`Self::contact`] of four pairs, each lane bitwise the scalar solution (the default
+    /// solves lane by lane).
+    #[inline(always)]
+    fn contact4(&self, left: &Side4, right: &Side4) -> Contact4 {
+        let mut out = Contact4::default();
+        for l in 0..LANES {
+            let c = self.contact(&left.lane(l), &right.lane(l));
+            out.p.0[l] = c.p;
+            out.u.0[l] = c.u;
+        }
+        out
+    }
 }
 
 #[cfg(test)]

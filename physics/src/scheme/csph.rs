@@ -28,9 +28,10 @@
 //! energy and continuity equations keep the particles' own `u_i`, `u_j`, which is what keeps
 //! the exchange conservative.
 
-use super::{Limiter, PairContact, PairRates, PairScheme, PairSide};
+use super::{Limiter, PairContact, PairRates, PairRates4, PairScheme, PairSide, PairSide4};
 use crate::Vector;
-use crate::riemann::{PairRiemann, Side};
+use crate::lanes::{F4, T4, V4};
+use crate::riemann::{PairRiemann, Side, Side4};
 
 /// A reconstructed positive density or pressure stays within this factor of the particle's
 /// own value. The contact pressure does work on the particle through its own velocity
@@ -138,6 +139,69 @@ impl<R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Csph<R, ORDER, CORR
         let p_star = star.p.max(i.p_min.max(j.p_min));
         (p_star, star.u, 0.5 * (ci + cj) + (ui - uj).max(0.0))
     }
+
+    /// [`Self::solve`] of four pairs, each lane bitwise.
+    #[inline(always)]
+    fn solve4<const D: usize>(
+        &self,
+        i: &PairSide4<D>,
+        j: &PairSide4<D>,
+        e: &V4<D>,
+        ui: F4,
+        uj: F4,
+        r: F4,
+    ) -> (F4, F4, F4) {
+        let zero = F4::splat(0.0);
+        let half_jump = 0.5 * (ui - uj).max(zero);
+        let ci = i.c + i.shock_slope * half_jump;
+        let cj = j.c + j.shock_slope * half_jump;
+        let (left, right) = if ORDER == 2 {
+            let half_r = 0.5 * r;
+            let lim = self.limiter;
+            let slope = |grad: &V4<D>| grad.dot(e) * half_r;
+            let u_slope = |gv: &T4<D>| gv.mul_vec(e).dot(e) * half_r;
+            let (d_rho, d_p, d_u) = (0.5 * (j.rho - i.rho), 0.5 * (j.p - i.p), 0.5 * (uj - ui));
+            (
+                Side4 {
+                    rho: within_ratio4(i.rho + lim.limit4(slope(&i.grad_rho), d_rho), i.rho),
+                    u: ui + lim.limit4(u_slope(&i.grad_v), d_u),
+                    p: within_ratio4(i.p + lim.limit4(slope(&i.grad_p), d_p), i.p),
+                    c: ci,
+                },
+                Side4 {
+                    rho: within_ratio4(j.rho - lim.limit4(slope(&j.grad_rho), d_rho), j.rho),
+                    u: uj - lim.limit4(u_slope(&j.grad_v), d_u),
+                    p: within_ratio4(j.p - lim.limit4(slope(&j.grad_p), d_p), j.p),
+                    c: cj,
+                },
+            )
+        } else {
+            (
+                Side4 {
+                    rho: i.rho,
+                    u: ui,
+                    p: i.p,
+                    c: ci,
+                },
+                Side4 {
+                    rho: j.rho,
+                    u: uj,
+                    p: j.p,
+                    c: cj,
+                },
+            )
+        };
+        let star = self.riemann.contact4(&left, &right);
+        let p_star = star.p.max(i.p_min.max(j.p_min));
+        (p_star, star.u, 0.5 * (ci + cj) + (ui - uj).max(zero))
+    }
+}
+
+/// [`within_ratio`] of four lanes, bitwise.
+#[inline(always)]
+fn within_ratio4(value: F4, own: F4) -> F4 {
+    let bounded = value.clamp(own / F4::splat(RECONSTRUCTION_RATIO), own * RECONSTRUCTION_RATIO);
+    F4::select(own.gt(F4::splat(0.0)), bounded, value)
 }
 
 impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> PairScheme<D>
@@ -187,6 +251,45 @@ impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Pai
         };
         PairRates {
             acc: grad_w * (-f),
+            de_i: f * wi,
+            de_j: f * wj,
+            drho_i: 2.0 * wi * i.rho * i.rho * inv_rho_ij,
+            drho_j: 2.0 * wj * j.rho * j.rho * inv_rho_ij,
+            vsig,
+        }
+    }
+
+    const LANES: bool = true;
+
+    #[inline(always)]
+    fn interact4(
+        &self,
+        i: &PairSide4<D>,
+        j: &PairSide4<D>,
+        dx: &V4<D>,
+        r: F4,
+        inv_r: F4,
+        grad_w: &V4<D>,
+        _h_ij: F4,
+    ) -> PairRates4<D> {
+        let e = dx.scale(-inv_r);
+        let ui = i.v.dot(&e);
+        let uj = j.v.dot(&e);
+        let (p_star, u_star, vsig) = self.solve4(i, j, &e, ui, uj, r);
+        let inv_rho_ij = 1.0 / (i.rho * j.rho);
+        let f = 2.0 * p_star * inv_rho_ij;
+        let (wi, wj) = if CORRECTED {
+            let half_dv = (i.v - j.v).scale(F4::splat(0.5));
+            let half_dv_perp = half_dv - e.scale(half_dv.dot(&e));
+            let ge = grad_w.dot(&e);
+            let gp = grad_w.dot(&half_dv_perp);
+            ((ui - u_star) * ge + gp, (u_star - uj) * ge + gp)
+        } else {
+            let g = grad_w.dot(&e);
+            ((ui - u_star) * g, (u_star - uj) * g)
+        };
+        PairRates4 {
+            acc: grad_w.scale(-f),
             de_i: f * wi,
             de_j: f * wj,
             drho_i: 2.0 * wi * i.rho * i.rho * inv_rho_ij,

@@ -28,6 +28,7 @@ pub use reconstruct::Limiter;
 
 use crate::halo::Halo;
 use crate::kernel::Kernel;
+use crate::lanes::{F4, LANES, M4, T4, V4};
 use crate::store::Particles;
 use crate::{Matrix, Vector};
 
@@ -146,6 +147,96 @@ pub struct PairRates<const D: usize> {
     pub vsig: f64,
 }
 
+/// Four [`PairSide`]s, one per lane.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairSide4<const D: usize> {
+    /// Velocity.
+    pub v: V4<D>,
+    /// Density.
+    pub rho: F4,
+    /// Pressure.
+    pub p: F4,
+    /// Sound speed.
+    pub c: F4,
+    /// Contact pressure floor.
+    pub p_min: F4,
+    /// Shock slope.
+    pub shock_slope: F4,
+    /// ∇ρ.
+    pub grad_rho: V4<D>,
+    /// ∇p.
+    pub grad_p: V4<D>,
+    /// ∇v.
+    pub grad_v: T4<D>,
+}
+
+impl<const D: usize> PairSide4<D> {
+    /// `s` in every lane.
+    #[inline(always)]
+    pub fn splat(s: &PairSide<D>) -> Self {
+        PairSide4 {
+            v: V4::splat(&s.v),
+            rho: F4::splat(s.rho),
+            p: F4::splat(s.p),
+            c: F4::splat(s.c),
+            p_min: F4::splat(s.p_min),
+            shock_slope: F4::splat(s.shock_slope),
+            grad_rho: V4::splat(&s.grad_rho),
+            grad_p: V4::splat(&s.grad_p),
+            grad_v: T4::splat(&s.grad_v),
+        }
+    }
+
+    /// Lane `l` set to `s` (the gradients only with `grads`; they stay zero otherwise).
+    #[inline(always)]
+    pub fn set_lane(&mut self, l: usize, s: &PairSide<D>, grads: bool) {
+        self.v.set_lane(l, &s.v);
+        self.rho.0[l] = s.rho;
+        self.p.0[l] = s.p;
+        self.c.0[l] = s.c;
+        self.p_min.0[l] = s.p_min;
+        self.shock_slope.0[l] = s.shock_slope;
+        if grads {
+            self.grad_rho.set_lane(l, &s.grad_rho);
+            self.grad_p.set_lane(l, &s.grad_p);
+            self.grad_v.set_lane(l, &s.grad_v);
+        }
+    }
+
+    /// Lane `l` as a [`PairSide`].
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> PairSide<D> {
+        PairSide {
+            v: self.v.lane(l),
+            rho: self.rho.0[l],
+            p: self.p.0[l],
+            c: self.c.0[l],
+            p_min: self.p_min.0[l],
+            shock_slope: self.shock_slope.0[l],
+            grad_rho: self.grad_rho.lane(l),
+            grad_p: self.grad_p.lane(l),
+            grad_v: Matrix::<D>::from_fn(|r, c| self.grad_v.0[r][c].0[l]),
+        }
+    }
+}
+
+/// Four [`PairRates`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairRates4<const D: usize> {
+    /// Acceleration of i per unit mass of j.
+    pub acc: V4<D>,
+    /// de_i/dt per unit mass of j.
+    pub de_i: F4,
+    /// de_j/dt per unit mass of i.
+    pub de_j: F4,
+    /// dρ_i/dt per unit mass of j.
+    pub drho_i: F4,
+    /// dρ_j/dt per unit mass of i.
+    pub drho_j: F4,
+    /// Pair signal speeds.
+    pub vsig: F4,
+}
+
 /// The contact solution of a pair's Riemann problem along the pair line (solid pairs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairContact {
@@ -180,6 +271,43 @@ pub trait PairScheme<const D: usize>: Copy + Send + Sync + 'static {
         grad_w: &Vector<D>,
         h_ij: f64,
     ) -> PairRates<D>;
+    /// Whether the hydrodynamic force pass evaluates the scheme four pairs at a time
+    /// ([`Self::interact4`]), in SIMD lanes.
+    const LANES: bool = false;
+    /// [`Self::interact`] of four pairs, each lane bitwise the scalar rates (the default
+    /// evaluates lane by lane).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn interact4(
+        &self,
+        i: &PairSide4<D>,
+        j: &PairSide4<D>,
+        dx: &V4<D>,
+        r: F4,
+        inv_r: F4,
+        grad_w: &V4<D>,
+        h_ij: F4,
+    ) -> PairRates4<D> {
+        let mut out = PairRates4::default();
+        for l in 0..LANES {
+            let o = self.interact(
+                &i.lane(l),
+                &j.lane(l),
+                &dx.lane(l),
+                r.0[l],
+                inv_r.0[l],
+                &grad_w.lane(l),
+                h_ij.0[l],
+            );
+            out.acc.set_lane(l, &o.acc);
+            out.de_i.0[l] = o.de_i;
+            out.de_j.0[l] = o.de_j;
+            out.drho_i.0[l] = o.drho_i;
+            out.drho_j.0[l] = o.drho_j;
+            out.vsig.0[l] = o.vsig;
+        }
+        out
+    }
     /// Short name for reports ("csph-acoustic-o2", "sph").
     fn name(&self) -> String;
     /// Whether the scheme supports solids ([`Self::contact`] gives a contact solution).
@@ -339,6 +467,20 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
     if parts.solid.is_some() {
         return solid::forces_own_solid(kernel, scheme, mats, parts, pairs);
     }
+    if S::LANES {
+        return forces_own_lanes_dispatch(kernel, scheme, mats, parts, pairs);
+    }
+    forces_own_scalar(kernel, scheme, mats, parts, pairs)
+}
+
+/// The hydrodynamic force pass one pair at a time.
+fn forces_own_scalar<const D: usize, K: Kernel, S: PairScheme<D>>(
+    kernel: &K,
+    scheme: &S,
+    mats: &MaterialTable,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+) -> usize {
     let mut dvdt = std::mem::take(&mut parts.dvdt);
     let mut drhodt = std::mem::take(&mut parts.drhodt);
     let mut dedt = std::mem::take(&mut parts.dedt);
@@ -373,6 +515,172 @@ pub fn forces_own<const D: usize, K: Kernel, S: PairScheme<D>>(
             ks.add(i, w, mj / parts.rho[j]);
             ks.add(j, w, mi / parts.rho[i]);
         }
+    }
+    parts.kernel_sums = sums;
+    parts.dvdt = dvdt;
+    parts.drhodt = drhodt;
+    parts.dedt = dedt;
+    parts.vsig = vsig;
+    count
+}
+
+/// [`forces_own_lanes`] in the widest SIMD the machine has: AVX (four lanes in one register)
+/// where the CPU reports AVX2, else the baseline's SSE2 (two registers). Both give the same
+/// bits: the lanes compute with the same IEEE operations, and no FMA is formed.
+fn forces_own_lanes_dispatch<const D: usize, K: Kernel, S: PairScheme<D>>(
+    kernel: &K,
+    scheme: &S,
+    mats: &MaterialTable,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { forces_own_avx2(kernel, scheme, mats, parts, pairs) };
+    }
+    forces_own_lanes(kernel, scheme, mats, parts, pairs)
+}
+
+/// [`forces_own_lanes`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn forces_own_avx2<const D: usize, K: Kernel, S: PairScheme<D>>(
+    kernel: &K,
+    scheme: &S,
+    mats: &MaterialTable,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+) -> usize {
+    forces_own_lanes(kernel, scheme, mats, parts, pairs)
+}
+
+/// The force pass over own–own pairs four pairs at a time. The list is sorted by `i`: for
+/// each particle `i` its partners inside the support are gathered (the list's pairs that are
+/// only within the skin are dropped here), then taken four at a time into lanes, `i`'s side
+/// broadcast to all four. `i`'s rates sum in the lanes and are added once its partners are
+/// done ([`F4::sum`]); the partners' rates are added pair by pair in list order. Each pair's
+/// rates are bitwise those of [`forces_own`]'s scalar loop; only the order in which `i`'s
+/// sum is formed differs (round-off).
+#[inline(always)]
+fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
+    kernel: &K,
+    scheme: &S,
+    mats: &MaterialTable,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+) -> usize {
+    let n = parts.len();
+    let mut dvdt = std::mem::take(&mut parts.dvdt);
+    let mut drhodt = std::mem::take(&mut parts.drhodt);
+    let mut dedt = std::mem::take(&mut parts.dedt);
+    let mut vsig = std::mem::take(&mut parts.vsig);
+    let mut sums = parts.kernel_sums.take();
+    // every column cut to n, so one index check per partner covers all its loads
+    let (dvdt_s, drhodt_s, dedt_s, vsig_s) = (&mut dvdt[..n], &mut drhodt[..n], &mut dedt[..n], &mut vsig[..n]);
+    let (xs, hs, ms, rhos) = (&parts.x[..n], &parts.h[..n], &parts.m[..n], &parts.rho[..n]);
+    let (vs, ps, cs, mat) = (&parts.v[..n], &parts.p[..n], &parts.c[..n], &parts.material[..n]);
+    let grad = if S::RECONSTRUCTS { parts.grad.as_ref() } else { None };
+    let grad = grad.map(|g| (&g.rho[..n], &g.p[..n], &g.v[..n]));
+    let kc = if S::CORRECTED { parts.kcorr.as_deref() } else { None };
+    let kc = kc.map(|l| &l[..n]);
+    // (left a call, not inlined: the gathers' register pressure makes that the faster build)
+    let side = |k: usize| {
+        let (grad_rho, grad_p, grad_v) = match grad {
+            Some((gr, gp, gv)) => (gr[k], gp[k], gv[k]),
+            None => (Vector::zeros(), Vector::zeros(), Matrix::zeros()),
+        };
+        let m = mat[k] as usize;
+        PairSide {
+            v: vs[k],
+            rho: rhos[k],
+            p: ps[k],
+            c: cs[k],
+            p_min: mats.p_min[m],
+            shock_slope: mats.shock_slope[m],
+            grad_rho,
+            grad_p,
+            grad_v,
+        }
+    };
+    let mut count = 0;
+    let mut run: Vec<u32> = Vec::with_capacity(128);
+    let mut k = 0;
+    while k < pairs.len() {
+        let i = pairs[k][0] as usize;
+        let start = k;
+        while k < pairs.len() && pairs[k][0] as usize == i {
+            k += 1;
+        }
+        let (xi, hi) = (xs[i], hs[i]);
+        run.clear();
+        for &[_, j] in &pairs[start..k] {
+            let ju = j as usize;
+            if within_support::<D, K>(&xi, &xs[ju], hi, hs[ju]).is_some() {
+                run.push(j);
+            }
+        }
+        if run.is_empty() {
+            continue;
+        }
+        count += run.len();
+        let si = PairSide4::splat(&side(i));
+        let li = kc.map(|l| T4::splat(&l[i]));
+        let (mi, rho_i) = (ms[i], rhos[i]);
+        let (xi4, hi4) = (V4::splat(&xi), F4::splat(hi));
+        let mut acc_i = V4::<D>::default();
+        let (mut de_i, mut drho_i, mut vsig_i) = (F4::default(), F4::default(), F4::default());
+        for chunk in run.chunks(LANES) {
+            let live = M4::first(chunk.len());
+            // idle lanes repeat the first partner (a valid pair) and are masked out
+            let idx: [usize; LANES] = std::array::from_fn(|l| chunk[if l < chunk.len() { l } else { 0 }] as usize);
+            let mut xj = V4::<D>::default();
+            let mut sj = PairSide4::<D>::default();
+            let mut lj = T4::<D>::default();
+            let (mut hj, mut mj, mut rho_j) = (F4::default(), F4::default(), F4::default());
+            for (l, &j) in idx.iter().enumerate() {
+                assert!(j < n);
+                xj.set_lane(l, &xs[j]);
+                hj.0[l] = hs[j];
+                mj.0[l] = ms[j];
+                rho_j.0[l] = rhos[j];
+                sj.set_lane(l, &side(j), grad.is_some());
+                if let Some(kc) = kc {
+                    lj.set_lane(l, &kc[j]);
+                }
+            }
+            let dx = xi4 - xj;
+            let r2 = dx.dot(&dx);
+            let h_ij = 0.5 * (hi4 + hj);
+            let r = r2.sqrt();
+            let inv_r = 1.0 / r;
+            let (w, dw) = kernel.w_dw4::<D>(r, h_ij);
+            let grad_w = dx.scale(dw * inv_r);
+            let g = match li {
+                Some(li) => (li + lj).mul_vec(&grad_w).scale(F4::splat(0.5)),
+                None => grad_w,
+            };
+            let out = scheme.interact4(&si, &sj, &dx, r, inv_r, &g, h_ij);
+            acc_i += out.acc.masked(live).scale(mj);
+            de_i += (out.de_i * mj).masked(live);
+            drho_i += (out.drho_i * mj).masked(live);
+            vsig_i = vsig_i.max(out.vsig.masked(live));
+            for (l, &j) in idx.iter().enumerate().take(chunk.len()) {
+                assert!(j < n);
+                dvdt_s[j] -= out.acc.lane(l) * mi;
+                dedt_s[j] += out.de_j.0[l] * mi;
+                drhodt_s[j] += out.drho_j.0[l] * mi;
+                vsig_s[j] = vsig_s[j].max(out.vsig.0[l]);
+                if let Some(ks) = sums.as_mut() {
+                    ks.add(i, w.0[l], mj.0[l] / rho_j.0[l]);
+                    ks.add(j, w.0[l], mi / rho_i);
+                }
+            }
+        }
+        dvdt_s[i] += acc_i.sum();
+        dedt_s[i] += de_i.sum();
+        drhodt_s[i] += drho_i.sum();
+        vsig_s[i] = vsig_s[i].max(vsig_i.max_lane());
     }
     parts.kernel_sums = sums;
     parts.dvdt = dvdt;
@@ -446,6 +754,26 @@ pub fn prepass_own<const D: usize, K: Kernel>(
     grads: bool,
     corr: bool,
 ) {
+    // solid stores keep the scalar pass: with the lanes, the rubber rings' single-cell and
+    // 16-cell runs differed by 1.1e-10 after 0.004 s (runtime_invariance, bound 1e-10), a
+    // growth of round-off not yet understood
+    let spherical = parts.solid.is_none();
+    let complete = parts.grad.as_ref().is_none_or(|g| g.rho.len() == parts.len())
+        && parts.kcorr.as_ref().is_none_or(|l| l.len() == parts.len());
+    if spherical && complete {
+        return prepass_own_lanes_dispatch(kernel, parts, pairs, grads, corr);
+    }
+    prepass_own_scalar(kernel, parts, pairs, grads, corr);
+}
+
+/// [`prepass_own`] one pair at a time (any kernel shape).
+fn prepass_own_scalar<const D: usize, K: Kernel>(
+    kernel: &K,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+    grads: bool,
+    corr: bool,
+) {
     let mut g = parts.grad.take();
     let mut l = parts.kcorr.take();
     let kh = parts.solid.as_ref().and_then(|sf| sf.kernel_tensors());
@@ -479,6 +807,148 @@ pub fn prepass_own<const D: usize, K: Kernel>(
     }
     parts.grad = g;
     parts.kcorr = l;
+}
+
+/// [`prepass_own_lanes`] in the widest SIMD the machine has (see
+/// [`forces_own_lanes_dispatch`]).
+fn prepass_own_lanes_dispatch<const D: usize, K: Kernel>(
+    kernel: &K,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+    grads: bool,
+    corr: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { prepass_own_avx2(kernel, parts, pairs, grads, corr) };
+    }
+    prepass_own_lanes(kernel, parts, pairs, grads, corr)
+}
+
+/// [`prepass_own_lanes`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn prepass_own_avx2<const D: usize, K: Kernel>(
+    kernel: &K,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+    grads: bool,
+    corr: bool,
+) {
+    prepass_own_lanes(kernel, parts, pairs, grads, corr)
+}
+
+/// The pre-pass over own–own pairs four pairs at a time, for spherical kernels: as in
+/// [`forces_own_lanes`], each particle's partners inside the support are taken four at a
+/// time, `i`'s sums are formed in the lanes and added once, the partners' pair by pair.
+#[inline(always)]
+fn prepass_own_lanes<const D: usize, K: Kernel>(
+    kernel: &K,
+    parts: &mut Particles<D>,
+    pairs: &[[u32; 2]],
+    grads: bool,
+    corr: bool,
+) {
+    let n = parts.len();
+    let (mut g_col, mut l_col) = (parts.grad.take(), parts.kcorr.take());
+    let mut g = g_col.as_mut().filter(|_| grads);
+    let mut l = l_col.as_mut().filter(|_| corr);
+    let (xs, hs, ms, rhos, ps, vs) = (
+        &parts.x[..n],
+        &parts.h[..n],
+        &parts.m[..n],
+        &parts.rho[..n],
+        &parts.p[..n],
+        &parts.v[..n],
+    );
+    let mut run: Vec<u32> = Vec::with_capacity(128);
+    let mut k = 0;
+    while k < pairs.len() {
+        let i = pairs[k][0] as usize;
+        let start = k;
+        while k < pairs.len() && pairs[k][0] as usize == i {
+            k += 1;
+        }
+        let (xi, hi) = (xs[i], hs[i]);
+        run.clear();
+        for &[_, j] in &pairs[start..k] {
+            let ju = j as usize;
+            if within_support::<D, K>(&xi, &xs[ju], hi, hs[ju]).is_some() {
+                run.push(j);
+            }
+        }
+        if run.is_empty() {
+            continue;
+        }
+        let vol_i = ms[i] / rhos[i];
+        let (xi4, hi4, vi4) = (V4::splat(&xi), F4::splat(hi), V4::splat(&vs[i]));
+        let (rho_i, p_i) = (F4::splat(rhos[i]), F4::splat(ps[i]));
+        let (mut g_rho, mut g_p) = (V4::<D>::default(), V4::<D>::default());
+        let (mut g_v, mut m_i) = (T4::<D>::default(), T4::<D>::default());
+        for chunk in run.chunks(LANES) {
+            let live = M4::first(chunk.len());
+            let idx: [usize; LANES] = std::array::from_fn(|l| chunk[if l < chunk.len() { l } else { 0 }] as usize);
+            let (mut xj, mut vj) = (V4::<D>::default(), V4::<D>::default());
+            let (mut hj, mut vol_j, mut rho_j, mut p_j) = (F4::default(), F4::default(), F4::default(), F4::default());
+            for (l, &j) in idx.iter().enumerate() {
+                assert!(j < n);
+                xj.set_lane(l, &xs[j]);
+                vj.set_lane(l, &vs[j]);
+                hj.0[l] = hs[j];
+                vol_j.0[l] = ms[j] / rhos[j];
+                rho_j.0[l] = rhos[j];
+                p_j.0[l] = ps[j];
+            }
+            let dx = xi4 - xj;
+            let r2 = dx.dot(&dx);
+            let h_ij = 0.5 * (hi4 + hj);
+            let r = r2.sqrt();
+            let inv_r = 1.0 / r;
+            let (_, dw) = kernel.w_dw4::<D>(r, h_ij);
+            // idle lanes contribute nothing to i
+            let grad_w = dx.scale(dw * inv_r);
+            let vol_jm = vol_j.masked(live);
+            if let Some(g) = g.as_mut() {
+                let d_rho = rho_j - rho_i;
+                let d_p = p_j - p_i;
+                let dv = vj - vi4;
+                g_rho += grad_w.scale(vol_jm * d_rho);
+                g_p += grad_w.scale(vol_jm * d_p);
+                for a in 0..D {
+                    for b in 0..D {
+                        g_v.0[a][b] += dv.0[a] * grad_w.0[b] * vol_jm;
+                    }
+                }
+                for (l, &j) in idx.iter().enumerate().take(chunk.len()) {
+                    let gw = grad_w.lane(l);
+                    g.rho[j] += gw * (vol_i * d_rho.0[l]);
+                    g.p[j] += gw * (vol_i * d_p.0[l]);
+                    g.v[j] += dv.lane(l) * gw.transpose() * vol_i;
+                }
+            }
+            if let Some(lc) = l.as_mut() {
+                for a in 0..D {
+                    for b in 0..D {
+                        m_i.0[a][b] += grad_w.0[a] * (-dx.0[b]) * vol_jm;
+                    }
+                }
+                for (l, &j) in idx.iter().enumerate().take(chunk.len()) {
+                    lc[j] += grad_w.lane(l) * (-dx.lane(l)).transpose() * vol_i;
+                }
+            }
+        }
+        if let Some(g) = g.as_mut() {
+            g.rho[i] += g_rho.sum();
+            g.p[i] += g_p.sum();
+            g.v[i] += Matrix::<D>::from_fn(|a, b| g_v.0[a][b].sum());
+        }
+        if let Some(lc) = l.as_mut() {
+            lc[i] += Matrix::<D>::from_fn(|a, b| m_i.0[a][b].sum());
+        }
+    }
+    parts.grad = g_col;
+    parts.kcorr = l_col;
 }
 
 /// Pre-pass over own–halo pairs: only the own particle is updated.
@@ -609,6 +1079,160 @@ pub fn clear_prepass<const D: usize>(parts: &mut Particles<D>, grads: bool, corr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A jittered 3D lattice of a shocked, shearing gas: density, pressure and velocity vary,
+    /// gradients and correction matrices from the pre-pass, pairs from the cell list.
+    fn jittered_gas<const D: usize>() -> (Particles<D>, Vec<[u32; 2]>, MaterialTable) {
+        use crate::kernel::CubicSpline;
+        let mut p = Particles::<D>::default();
+        p.grad = Some(Default::default());
+        p.kcorr = Some(Vec::new());
+        let n: usize = if D == 3 { 7 } else { 16 };
+        let dx = 1.0 / n as f64;
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for site in 0..n.pow(D as u32) {
+            let mut x = Vector::<D>::zeros();
+            for a in 0..D {
+                x[a] = ((site / n.pow(a as u32)) % n) as f64 * dx + 0.3 * dx * rnd();
+            }
+            let rho = if x[0] < 0.5 { 4.0 } else { 1.0 } * (1.0 + 0.1 * rnd());
+            let mut v = Vector::<D>::zeros();
+            v[0] = if x[0] < 0.5 { 1.0 } else { -0.5 } + 0.2 * rnd();
+            for a in 1..D {
+                v[a] = 0.3 * x[a] + rnd();
+            }
+            let k = p.len() as u64;
+            p.push(k, 0, x, v, rho * dx.powi(D as i32), rho, 1.0 + rnd());
+        }
+        for i in 0..p.len() {
+            p.p[i] = 0.4 * p.rho[i] * p.e[i];
+            p.c[i] = (1.4 * p.p[i] / p.rho[i]).sqrt();
+            p.h[i] = 1.2 * (p.m[i] / p.rho[i]).powf(1.0 / D as f64);
+        }
+        let mut cells = crate::neighbour::CellList::<D>::new();
+        let hmax = p.h.iter().cloned().fold(0.0, f64::max);
+        cells.build(&p.x, 2.4 * hmax).expect("cells");
+        let mut pairs = Vec::new();
+        cells.pairs(&p.x, &p.h, 2.4, 0.0, &mut pairs).expect("pairs");
+        clear_prepass(&mut p, true, true);
+        prepass_own_scalar(&CubicSpline, &mut p, &pairs, true, true);
+        finish_prepass(&mut p);
+        let eos = vec![crate::eos::EosModel::IdealGas(
+            crate::eos::IdealGas::new(1.4).expect("gas"),
+        )];
+        (p, pairs, MaterialTable::of(&eos))
+    }
+
+    #[test]
+    fn the_lane_prepass_gives_the_scalar_gradients_whatever_the_simd_width() {
+        prepass_case::<2>();
+        prepass_case::<3>();
+    }
+
+    fn prepass_case<const D: usize>() {
+        use crate::kernel::CubicSpline;
+        let (p0, pairs, _) = jittered_gas::<D>();
+        for (grads, corr) in [(true, true), (true, false), (false, true)] {
+            let (mut a, mut b, mut c) = (p0.clone(), p0.clone(), p0.clone());
+            for q in [&mut a, &mut b, &mut c] {
+                clear_prepass(q, true, true);
+            }
+            prepass_own_scalar(&CubicSpline, &mut a, &pairs, grads, corr);
+            prepass_own_lanes(&CubicSpline, &mut b, &pairs, grads, corr);
+            prepass_own(&CubicSpline, &mut c, &pairs, grads, corr);
+            let (gb, gc) = (b.grad.as_ref().expect("grad"), c.grad.as_ref().expect("grad"));
+            assert_eq!((&gb.rho, &gb.p, &gb.v, &b.kcorr), (&gc.rho, &gc.p, &gc.v, &c.kcorr));
+            let ga = a.grad.as_ref().expect("grad");
+            let close = |x: f64, y: f64, s: f64| (x - y).abs() <= 1e-13 * s;
+            let s_rho = ga.rho.iter().fold(0.0f64, |m, v| m.max(v.norm()));
+            let s_v = ga.v.iter().fold(0.0f64, |m, v| m.max(v.norm()));
+            for i in 0..a.len() {
+                for d in 0..D {
+                    assert!(close(ga.rho[i][d], gb.rho[i][d], s_rho.max(1e-300)));
+                    assert!(close(
+                        ga.p[i][d],
+                        gb.p[i][d],
+                        ga.p.iter().fold(1e-300f64, |m, v| m.max(v.norm()))
+                    ));
+                }
+                assert!((ga.v[i] - gb.v[i]).norm() <= 1e-13 * s_v.max(1e-300));
+                let (la, lb) = (&a.kcorr.as_ref().expect("l")[i], &b.kcorr.as_ref().expect("l")[i]);
+                assert!((la - lb).norm() <= 1e-13);
+            }
+            assert_eq!(grads, s_rho > 0.0);
+            assert_eq!(corr, a.kcorr.as_ref().expect("l")[0].norm() > 0.5);
+        }
+    }
+
+    #[test]
+    fn the_lane_force_pass_gives_the_scalar_rates_whatever_the_simd_width() {
+        use crate::kernel::CubicSpline;
+        use crate::riemann::{Acoustic, Hllc};
+        fn check<S: PairScheme<3> + PairScheme<2>>(scheme: S) {
+            check_d::<2, S>(scheme);
+            check_d::<3, S>(scheme);
+        }
+        fn check_d<const D: usize, S: PairScheme<D>>(scheme: S) {
+            let (mut p0, pairs, mats) = jittered_gas::<D>();
+            let w0: Vec<f64> = p0.h.iter().map(|&h| CubicSpline.w::<D>(0.0, h)).collect();
+            let vol: Vec<f64> = p0.m.iter().zip(&p0.rho).map(|(m, r)| m / r).collect();
+            let mut ks = crate::density::KernelSums::default();
+            ks.clear(w0.iter().copied(), vol.iter().copied(), true);
+            p0.kernel_sums = Some(ks);
+            let (mut a, mut b, mut c) = (p0.clone(), p0.clone(), p0.clone());
+            let n_scalar = forces_own_scalar(&CubicSpline, &scheme, &mats, &mut a, &pairs);
+            let n_lanes = forces_own_lanes(&CubicSpline, &scheme, &mats, &mut b, &pairs);
+            let n_dispatch = forces_own(&CubicSpline, &scheme, &mats, &mut c, &pairs);
+            assert!(n_scalar > 4 * a.len(), "{n_scalar} interactions");
+            assert_eq!((n_scalar, n_lanes), (n_scalar, n_dispatch));
+            // whatever the width the machine runs, the same bits
+            assert_eq!(
+                (&b.dvdt, &b.dedt, &b.drhodt, &b.vsig),
+                (&c.dvdt, &c.dedt, &c.drhodt, &c.vsig)
+            );
+            // against the scalar loop: each pair is the same, i's sum is formed in another order,
+            // so the rates agree to round-off relative to the largest pair term
+            let scale = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            for (what, x, y) in [
+                ("dedt", &a.dedt, &b.dedt),
+                ("drhodt", &a.drhodt, &b.drhodt),
+                ("vsig", &a.vsig, &b.vsig),
+            ] {
+                let s = scale(x);
+                for (k, (u, v)) in x.iter().zip(y.iter()).enumerate() {
+                    assert!(
+                        (u - v).abs() <= 1e-13 * s,
+                        "{what}[{k}]: {u} vs {v} ({})",
+                        scheme.name()
+                    );
+                }
+            }
+            let s = a.dvdt.iter().fold(0.0f64, |m, x| m.max(x.norm()));
+            for (u, v) in a.dvdt.iter().zip(&b.dvdt) {
+                assert!((u - v).norm() <= 1e-13 * s);
+            }
+            assert!(s > 0.0);
+            // the kernel sums are fixed-point: the same in any order
+            let (ka, kb) = (
+                a.kernel_sums.as_ref().expect("sums"),
+                b.kernel_sums.as_ref().expect("sums"),
+            );
+            for i in 0..a.len() {
+                assert_eq!(ka.of(i, w0[i], vol[i]), kb.of(i, w0[i], vol[i]));
+                assert_eq!(ka.volume_spread(i, w0[i], vol[i]), kb.volume_spread(i, w0[i], vol[i]));
+            }
+            assert!(ka.of(0, w0[0], vol[0]).0 > w0[0]);
+        }
+        check(Csph::<Acoustic, 2, true>::new(Acoustic, Limiter::Minmod));
+        check(Csph::<Acoustic, 2, true>::new(Acoustic, Limiter::VanLeer));
+        check(Csph::<Acoustic, 1, true>::new(Acoustic, Limiter::Minmod));
+        check(Csph::<Acoustic, 2, false>::new(Acoustic, Limiter::Minmod));
+        check(Csph::<Hllc, 2, true>::new(Hllc, Limiter::Minmod));
+    }
 
     #[test]
     fn small_inverse_is_exact() {

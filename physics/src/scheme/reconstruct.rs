@@ -6,6 +6,7 @@
 //! slopes disagree in sign, so an extremum is reconstructed at first order, and keep
 //! `q_L` between `q_i` and `q_j`: a positive density or pressure stays positive.
 
+use crate::lanes::F4;
 use serde::{Deserialize, Serialize};
 
 /// Which limiter the second-order reconstruction uses.
@@ -30,6 +31,17 @@ impl Limiter {
             Limiter::VanLeer => 2.0 * ab / (own + half_difference),
         };
         if ab > 0.0 { limited } else { 0.0 }
+    }
+
+    /// [`Self::limit`] of four lanes, bitwise.
+    #[inline(always)]
+    pub fn limit4(self, own: F4, half_difference: F4) -> F4 {
+        let ab = own * half_difference;
+        let limited = match self {
+            Limiter::Minmod => own.abs().min(half_difference.abs()).copysign(own),
+            Limiter::VanLeer => 2.0 * ab / (own + half_difference),
+        };
+        F4::select(ab.gt(F4::splat(0.0)), limited, F4::splat(0.0))
     }
 }
 
