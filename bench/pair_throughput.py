@@ -159,14 +159,14 @@ def main():
         for r in rows + small:
             f.write(",".join(str(r[k]) for k in keys) + "\n")
 
-    print(f"\n3D Sedov, N = {rows[0]['n']}, {rows[0]['steps']} steps, one core; medians of {args.reps}\n")
+    print(f"\n3D Sedov, N = {rows[0]['n']}, t_end = {args.t_end}, one core; medians of {args.reps}\n")
     print(
-        "| binary | method | neighbours (list) | rebuilds | particle-steps / CPU-s | pair interactions / s "
+        "| binary | method | steps | neighbours (list) | rebuilds | particle-steps / CPU-s | pair interactions / s "
         "| bytes / particle (peak RSS / N) | marginal bytes / particle | "
         + " | ".join(f"{p} %" for p in PHASES)
         + " |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(PHASES))
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * len(PHASES))
     for m in methods:
         for label, _ in bins:
             rs = [r for r in rows if r["method"] == m and r["binary"] == label]
@@ -177,7 +177,7 @@ def main():
             tot = sum(med(rs, "phase_" + p) for p in PHASES)
             fr = " | ".join(f"{100 * med(rs, 'phase_' + p) / tot:.1f}" for p in PHASES)
             print(
-                f"| {label} | {m} | {med(rs, 'neighbours'):.1f} ({med(rs, 'list_neighbours'):.1f}) | "
+                f"| {label} | {m} | {rs[0]['steps']} | {med(rs, 'neighbours'):.1f} ({med(rs, 'list_neighbours'):.1f}) | "
                 f"{rs[0]['rebuilds']} | {med(rs, 'ps_per_cpu_s'):.3e} | {med(rs, 'pairs_per_s'):.3e} | "
                 f"{med(rs, 'bytes_per_particle'):.0f} | {marg:.0f} | {fr} |"
             )

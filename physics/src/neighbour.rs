@@ -536,29 +536,20 @@ impl<const D: usize> CellList<D> {
                 // the normal pairs are already in (i, j) order: sort the few large-h
                 // pairs and merge (a full sort of 10⁶ pairs would cost ~10 % of a step)
                 large.sort_unstable();
-                let normal = std::mem::take(out);
-                out.reserve(normal.len() + large.len());
-                let (mut a, mut b) = (normal.iter().peekable(), large.iter().peekable());
-                loop {
-                    match (a.peek(), b.peek()) {
-                        (Some(&&x), Some(&&y)) => {
-                            if x <= y {
-                                out.push(x);
-                                a.next();
-                            } else {
-                                out.push(y);
-                                b.next();
-                            }
-                        }
-                        (Some(&&x), None) => {
-                            out.push(x);
-                            a.next();
-                        }
-                        (None, Some(&&y)) => {
-                            out.push(y);
-                            b.next();
-                        }
-                        (None, None) => break,
+                // merged from the back into the list's own (exactly grown) buffer: no second
+                // copy of the whole list at the peak
+                let n_normal = out.len();
+                out.reserve_exact(large.len());
+                out.resize(n_normal + large.len(), [0, 0]);
+                let (mut a, mut b, mut w) = (n_normal, large.len(), n_normal + large.len());
+                while b > 0 {
+                    w -= 1;
+                    if a > 0 && out[a - 1] > large[b - 1] {
+                        out[w] = out[a - 1];
+                        a -= 1;
+                    } else {
+                        out[w] = large[b - 1];
+                        b -= 1;
                     }
                 }
             }
