@@ -1084,9 +1084,11 @@ mod tests {
     /// gradients and correction matrices from the pre-pass, pairs from the cell list.
     fn jittered_gas<const D: usize>() -> (Particles<D>, Vec<[u32; 2]>, MaterialTable) {
         use crate::kernel::CubicSpline;
-        let mut p = Particles::<D>::default();
-        p.grad = Some(Default::default());
-        p.kcorr = Some(Vec::new());
+        let mut p = Particles::<D> {
+            grad: Some(Default::default()),
+            kcorr: Some(Vec::new()),
+            ..Default::default()
+        };
         let n: usize = if D == 3 { 7 } else { 16 };
         let dx = 1.0 / n as f64;
         let mut seed = 12345u64;
