@@ -524,6 +524,72 @@ fn forces_own_scalar<const D: usize, K: Kernel, S: PairScheme<D>>(
     count
 }
 
+/// The next particle `i` of a pair list sorted by `i`, from position `k` on (advanced past
+/// `i`'s pairs), with its partners inside the kernel support in `run` (the list's pairs only
+/// within the skin dropped); `None` at the end of the list.
+#[inline(always)]
+fn next_run<const D: usize, K: Kernel>(
+    pairs: &[[u32; 2]],
+    k: &mut usize,
+    xs: &[Vector<D>],
+    hs: &[f64],
+    run: &mut Vec<u32>,
+) -> Option<usize> {
+    let i = pairs.get(*k)?[0] as usize;
+    let start = *k;
+    while *k < pairs.len() && pairs[*k][0] as usize == i {
+        *k += 1;
+    }
+    let (xi, hi) = (xs[i], hs[i]);
+    run.clear();
+    for &[_, j] in &pairs[start..*k] {
+        let ju = j as usize;
+        if within_support::<D, K>(&xi, &xs[ju], hi, hs[ju]).is_some() {
+            run.push(j);
+        }
+    }
+    Some(i)
+}
+
+/// The partners of up to four lanes and the lanes in use: idle lanes repeat the first
+/// partner (a valid pair) and are masked out.
+#[inline(always)]
+fn lanes_of(chunk: &[u32]) -> ([usize; LANES], M4) {
+    let idx = std::array::from_fn(|l| chunk[if l < chunk.len() { l } else { 0 }] as usize);
+    (idx, M4::first(chunk.len()))
+}
+
+/// [`pair_geometry`] of four pairs, with the kernel value too.
+struct LaneGeometry<const D: usize> {
+    dx: V4<D>,
+    r: F4,
+    inv_r: F4,
+    h_ij: F4,
+    w: F4,
+    grad_w: V4<D>,
+}
+
+/// `x_i − x_j`, `r`, `1/r`, `h_ij`, `W` and `∇_i W_ij` of four pairs, each lane bitwise the
+/// scalar [`pair_geometry`] (and [`Kernel::w`]).
+#[inline(always)]
+fn lane_geometry<const D: usize, K: Kernel>(kernel: &K, xi: &V4<D>, hi: F4, xj: &V4<D>, hj: F4) -> LaneGeometry<D> {
+    let dx = *xi - *xj;
+    let r2 = dx.dot(&dx);
+    let h_ij = 0.5 * (hi + hj);
+    let r = r2.sqrt();
+    let inv_r = 1.0 / r;
+    let (w, dw) = kernel.w_dw4::<D>(r, h_ij);
+    let grad_w = dx.scale(dw * inv_r);
+    LaneGeometry {
+        dx,
+        r,
+        inv_r,
+        h_ij,
+        w,
+        grad_w,
+    }
+}
+
 /// [`forces_own_lanes`] in the widest SIMD the machine has: AVX (four lanes in one register)
 /// where the CPU reports AVX2, else the baseline's SSE2 (two registers). Both give the same
 /// bits: the lanes compute with the same IEEE operations, and no FMA is formed.
@@ -606,23 +672,11 @@ fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
     let mut count = 0;
     let mut run: Vec<u32> = Vec::with_capacity(128);
     let mut k = 0;
-    while k < pairs.len() {
-        let i = pairs[k][0] as usize;
-        let start = k;
-        while k < pairs.len() && pairs[k][0] as usize == i {
-            k += 1;
-        }
-        let (xi, hi) = (xs[i], hs[i]);
-        run.clear();
-        for &[_, j] in &pairs[start..k] {
-            let ju = j as usize;
-            if within_support::<D, K>(&xi, &xs[ju], hi, hs[ju]).is_some() {
-                run.push(j);
-            }
-        }
+    while let Some(i) = next_run::<D, K>(pairs, &mut k, xs, hs, &mut run) {
         if run.is_empty() {
             continue;
         }
+        let (xi, hi) = (xs[i], hs[i]);
         count += run.len();
         let si = PairSide4::splat(&side(i));
         let li = kc.map(|l| T4::splat(&l[i]));
@@ -631,9 +685,7 @@ fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
         let mut acc_i = V4::<D>::default();
         let (mut de_i, mut drho_i, mut vsig_i) = (F4::default(), F4::default(), F4::default());
         for chunk in run.chunks(LANES) {
-            let live = M4::first(chunk.len());
-            // idle lanes repeat the first partner (a valid pair) and are masked out
-            let idx: [usize; LANES] = std::array::from_fn(|l| chunk[if l < chunk.len() { l } else { 0 }] as usize);
+            let (idx, live) = lanes_of(chunk);
             let mut xj = V4::<D>::default();
             let mut sj = PairSide4::<D>::default();
             let mut lj = T4::<D>::default();
@@ -649,13 +701,14 @@ fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
                     lj.set_lane(l, &kc[j]);
                 }
             }
-            let dx = xi4 - xj;
-            let r2 = dx.dot(&dx);
-            let h_ij = 0.5 * (hi4 + hj);
-            let r = r2.sqrt();
-            let inv_r = 1.0 / r;
-            let (w, dw) = kernel.w_dw4::<D>(r, h_ij);
-            let grad_w = dx.scale(dw * inv_r);
+            let LaneGeometry {
+                dx,
+                r,
+                inv_r,
+                h_ij,
+                w,
+                grad_w,
+            } = lane_geometry(kernel, &xi4, hi4, &xj, hj);
             let g = match li {
                 Some(li) => (li + lj).mul_vec(&grad_w).scale(F4::splat(0.5)),
                 None => grad_w,
@@ -864,31 +917,18 @@ fn prepass_own_lanes<const D: usize, K: Kernel>(
     );
     let mut run: Vec<u32> = Vec::with_capacity(128);
     let mut k = 0;
-    while k < pairs.len() {
-        let i = pairs[k][0] as usize;
-        let start = k;
-        while k < pairs.len() && pairs[k][0] as usize == i {
-            k += 1;
-        }
-        let (xi, hi) = (xs[i], hs[i]);
-        run.clear();
-        for &[_, j] in &pairs[start..k] {
-            let ju = j as usize;
-            if within_support::<D, K>(&xi, &xs[ju], hi, hs[ju]).is_some() {
-                run.push(j);
-            }
-        }
+    while let Some(i) = next_run::<D, K>(pairs, &mut k, xs, hs, &mut run) {
         if run.is_empty() {
             continue;
         }
+        let (xi, hi) = (xs[i], hs[i]);
         let vol_i = ms[i] / rhos[i];
         let (xi4, hi4, vi4) = (V4::splat(&xi), F4::splat(hi), V4::splat(&vs[i]));
         let (rho_i, p_i) = (F4::splat(rhos[i]), F4::splat(ps[i]));
         let (mut g_rho, mut g_p) = (V4::<D>::default(), V4::<D>::default());
         let (mut g_v, mut m_i) = (T4::<D>::default(), T4::<D>::default());
         for chunk in run.chunks(LANES) {
-            let live = M4::first(chunk.len());
-            let idx: [usize; LANES] = std::array::from_fn(|l| chunk[if l < chunk.len() { l } else { 0 }] as usize);
+            let (idx, live) = lanes_of(chunk);
             let (mut xj, mut vj) = (V4::<D>::default(), V4::<D>::default());
             let (mut hj, mut vol_j, mut rho_j, mut p_j) = (F4::default(), F4::default(), F4::default(), F4::default());
             for (l, &j) in idx.iter().enumerate() {
@@ -900,14 +940,8 @@ fn prepass_own_lanes<const D: usize, K: Kernel>(
                 rho_j.0[l] = rhos[j];
                 p_j.0[l] = ps[j];
             }
-            let dx = xi4 - xj;
-            let r2 = dx.dot(&dx);
-            let h_ij = 0.5 * (hi4 + hj);
-            let r = r2.sqrt();
-            let inv_r = 1.0 / r;
-            let (_, dw) = kernel.w_dw4::<D>(r, h_ij);
-            // idle lanes contribute nothing to i
-            let grad_w = dx.scale(dw * inv_r);
+            // idle lanes contribute nothing to i (their volumes are masked below)
+            let LaneGeometry { dx, grad_w, .. } = lane_geometry(kernel, &xi4, hi4, &xj, hj);
             let vol_jm = vol_j.masked(live);
             if let Some(g) = g.as_mut() {
                 let d_rho = rho_j - rho_i;
