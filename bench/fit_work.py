@@ -28,9 +28,9 @@ for d in sys.argv[1:]:
     r = list(csv.DictReader(open(d + '/work.csv')))
     steps = sorted({int(x['step']) for x in r})
     half = steps[len(steps) // 2]
-    rows += [x for x in r if int(x['step']) >= half and float(x['particles']) > 0]
+    rows += [x for x in r if int(x['step']) >= half and float(x['particle_steps']) > 0]
 y = [float(x['compute_s']) for x in rows]
-X = [[float(x['own_pairs']), float(x['halo_pairs']), float(x['particles'])] for x in rows]
+X = [[float(x['own_pairs']), float(x['halo_pairs']), float(x['particle_steps'])] for x in rows]
 A = [[sum(r[i] * r[j] for r in X) for j in range(3)] for i in range(3)]
 b = [sum(r[i] * v for r, v in zip(X, y)) for i in range(3)]
 a, bh, c = solve3(A, b)

@@ -21,9 +21,9 @@ if mode=='a':
     for cells in [16,64]:
         s,st,ld=run(['inputs/balance_static.toml','--cells',str(cells),'--threads','2','--decomposition','balance','--sigma','0.5','--balance-every','5','--balance-gain','0.25','--placement','crowded:0.25','--set','t_end=6e-7'], f'out/bench_runtime/a{cells}')
         first,last=ld[0],ld[-1]
-        best=max(float(r['emulated_share']) for r in ld)
-        tail=statistics.median(float(r['emulated_share']) for r in ld[-5:])
-        print(f"(a) cells={cells} steps={s['steps']} wall={s['wall_s']:.1f}s windows={len(ld)} share first={float(first['emulated_share']):.3f} (imbalance {float(first['imbalance']):.2f}) last5-median={tail:.3f} last={float(last['emulated_share']):.3f} (imbalance {float(last['imbalance']):.2f}) best={best:.3f}")
+        best=max(float(r['balance_bound']) for r in ld)
+        tail=statistics.median(float(r['balance_bound']) for r in ld[-5:])
+        print(f"(a) cells={cells} steps={s['steps']} wall={s['wall_s']:.1f}s windows={len(ld)} share first={float(first['balance_bound']):.3f} (imbalance {float(first['imbalance']):.2f}) last5-median={tail:.3f} last={float(last['balance_bound']):.3f} (imbalance {float(last['imbalance']):.2f}) best={best:.3f}")
 if mode=='b':
     for dm in [['static'],['flow'],['balance','--sigma','0.5']]:
         s,st,ld=run(['inputs/jet_groove.toml','--cells','16','--threads','2','--decomposition']+dm+['--balance-every','5'], f'out/bench_runtime/b{dm[0]}')

@@ -2,8 +2,9 @@
 //! `csph resume DIR`, `csph check SCENE`.
 //!
 //! `csph run SCENE --cells M --emulate-ranks P --network MODEL` runs the cells on P emulated
-//! ranks; built with `--features mpi`, `mpirun -np P csph run SCENE --cells M` runs them on
-//! P MPI ranks (rank 0 writes the outputs).
+//! ranks; built with `--features mpi`, `mpirun -np P csph run SCENE [--cells M]` runs them on
+//! P MPI ranks (default one cell per rank; rank 0 writes the outputs). A build without MPI
+//! refuses to run as several tasks of a launcher (each would run the whole job).
 //!
 //! Batch jobs: SIGTERM and SIGUSR1 (and `--checkpoint-signal`) make a run checkpoint at the
 //! next step boundary and exit with status 75 ("checkpointed, resume me"); a second signal
@@ -345,14 +346,14 @@ impl DecompositionArgs {
 
     /// Loads the scene with the user's `--set`s and the decomposition flags; refuses the flags
     /// that only the parallel runtime reads when it does not run (no cells here or in the
-    /// scene).
-    fn load(&self, scene: &Path, sets: &[String]) -> Result<LoadedScene> {
+    /// scene, and one MPI rank: `ranks`).
+    fn load(&self, scene: &Path, sets: &[String], ranks: usize) -> Result<LoadedScene> {
         let plain = csph::scene::load_scene(scene, sets)?;
         if self.network.is_some() && self.emulate_ranks.is_none() {
             bail!("--network models the network of emulated ranks: it needs --emulate-ranks P");
         }
         let spec = plain.scene.decomposition.clone().unwrap_or_default();
-        let parallel = self.cells.or(spec.cells).or(self.emulate_ranks).is_some();
+        let parallel = self.cells.or(spec.cells).or(self.emulate_ranks).is_some() || ranks > 1;
         if !parallel {
             // checkpoints are both drivers'
             let flags: Vec<&str> = self
@@ -379,11 +380,12 @@ impl DecompositionArgs {
     }
 
     /// The decomposition: the scene's `[decomposition]` keys (the flags among them) over
-    /// defaults; `None` runs the single-cell driver.
-    fn config(&self, scene: Option<&DecompositionSpec>) -> Result<Option<DecompositionConfig>> {
+    /// defaults; `None` runs the single-cell driver. Without `cells`, emulated ranks or MPI
+    /// ranks (`ranks` > 1) get one cell each.
+    fn config(&self, scene: Option<&DecompositionSpec>, ranks: usize) -> Result<Option<DecompositionConfig>> {
         let spec = scene.cloned().unwrap_or_default();
         let defaults = DecompositionConfig::default();
-        let Some(cells) = spec.cells.or(self.emulate_ranks) else {
+        let Some(cells) = spec.cells.or(self.emulate_ranks).or((ranks > 1).then_some(ranks)) else {
             return Ok(None);
         };
         let placement = match spec.placement.as_deref() {
@@ -593,6 +595,13 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    // several tasks of a launcher must share one MPI world, or each would run the whole job
+    let launch = csph_runtime::launcher::detect();
+    #[cfg(not(feature = "mpi"))]
+    if let Some(why) = launch.as_ref().and_then(|l| l.refuse_without_mpi()) {
+        eprintln!("error: {why}");
+        return ExitCode::FAILURE;
+    }
     #[cfg(feature = "mpi")]
     let world = match csph_runtime::mpi::init_if_launched() {
         Ok(w) => w,
@@ -601,6 +610,17 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    #[cfg(feature = "mpi")]
+    if let (Some(w), Some(why)) = (
+        world,
+        launch
+            .as_ref()
+            .and_then(|l| world.and_then(|w| l.refuse_world(w.size()))),
+    ) {
+        eprintln!("error: {why}");
+        w.finalize();
+        return ExitCode::FAILURE;
+    }
     let result = real_main();
     // a run stopped early with a checkpoint: its own status, and the line that says so
     let result = match result {
@@ -679,8 +699,8 @@ fn print_outcome(outcome: &RunOutcome, out: &Path) {
 fn print_parallel(p: &ParallelOutcome) {
     let share = |r: &csph_runtime::LoadRow| {
         format!(
-            "imbalance {:.2}, emulated compute share {:.2}",
-            r.imbalance, r.emulated_share
+            "imbalance {:.2}, compute share {:.2} (load balance allows {:.2})",
+            r.imbalance, r.compute_share, r.balance_bound
         )
     };
     if let (Some(a), Some(b)) = (p.load_rows.first(), p.load_rows.last()) {
@@ -736,8 +756,8 @@ fn real_main() -> Result<ExitCode> {
             };
             let ranks = mpi_ranks();
             let emulate = decomposition.emulation()?;
-            let loaded = decomposition.load(&scene, &run.overrides)?;
-            let config = decomposition.config(loaded.scene.decomposition.as_ref())?;
+            let loaded = decomposition.load(&scene, &run.overrides, ranks)?;
+            let config = decomposition.config(loaded.scene.decomposition.as_ref(), ranks)?;
             run.checkpoint_every = loaded
                 .scene
                 .decomposition
@@ -750,11 +770,6 @@ fn real_main() -> Result<ExitCode> {
                 csph::output::prepare_run_folder(&out, overwrite)?;
             }
             match config {
-                None if ranks > 1 => {
-                    bail!(
-                        "{ranks} MPI ranks: give --cells N with N ≥ {ranks} (the single-cell driver runs on one rank)"
-                    )
-                }
                 None => {
                     let outcome = run_loaded(&loaded, &run)?;
                     print_outcome(&outcome, &out);

@@ -12,6 +12,10 @@
 //!   (time, step, snapshots, probes, start totals, step and load histories) carries over;
 //! * `--single-cell` puts a parallel run on the single-cell driver.
 //!
+//! A run on emulated ranks goes on on the same emulated ranks and network (its `ranks.csv`
+//! and `emulation.json` cover every step), unless `--emulate-ranks`, MPI or `--single-cell`
+//! says otherwise.
+//!
 //! A re-decomposed run equals the uninterrupted one to the decomposition-invariance
 //! tolerance (the order of the pair sums changes, nothing else).
 
@@ -132,10 +136,17 @@ pub fn resume(dir: &Path, opts: &ResumeOptions) -> Result<Resumed> {
     }
     let env = Distribution::from_environment();
     let ranks = env.ranks();
+    // a run on emulated ranks goes on on them (its ranks.csv and emulation.json continue),
+    // unless other ranks, real ones or the single-cell driver are asked for
+    let emulate = match &opts.emulate {
+        Some(e) => Some(e.clone()),
+        None if ranks == 1 && !opts.single_cell => head.emulation.clone(),
+        None => None,
+    };
     let single_cell = opts.single_cell
         || (head.driver == CheckpointDriver::SingleCell
             && opts.cells.is_none()
-            && opts.emulate.is_none()
+            && emulate.is_none()
             && opts.threads.is_none()
             && ranks == 1);
     let run = RunOptions {
@@ -160,11 +171,11 @@ pub fn resume(dir: &Path, opts: &ResumeOptions) -> Result<Resumed> {
     let mut decomposition = head.config.clone();
     if head.driver == CheckpointDriver::SingleCell {
         // a single-cell run's stored decomposition is one cell on one thread
-        decomposition.cells = opts.emulate.as_ref().map(|e| e.ranks).unwrap_or(ranks);
+        decomposition.cells = emulate.as_ref().map(|e| e.ranks).unwrap_or(ranks);
     }
     if let Some(c) = opts.cells {
         decomposition.cells = c;
-    } else if let Some(e) = &opts.emulate {
+    } else if let Some(e) = &emulate {
         decomposition.cells = decomposition.cells.max(e.ranks);
     }
     if decomposition.cells < ranks {
@@ -182,7 +193,7 @@ pub fn resume(dir: &Path, opts: &ResumeOptions) -> Result<Resumed> {
         run,
         decomposition,
         halo_delay: None,
-        emulate: opts.emulate.clone(),
+        emulate,
     };
     let from = ResumeFrom {
         path: PathBuf::from(&ck),

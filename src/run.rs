@@ -506,6 +506,7 @@ fn serial_checkpoint<const D: usize, K: Kernel, S: PairScheme<D>>(
         },
         state,
         cells: vec![ParticleBatch::of(parts)],
+        lists: vec![None],
         rebuilds: vec![stats.rebuilds],
         stepper: Some(stepper.build_state()),
     }

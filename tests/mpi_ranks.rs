@@ -199,8 +199,9 @@ fn cells_that_move_between_ranks_change_no_number() {
     assert!(moved > 0.0, "no cell moved between the ranks: {rows:?}");
 }
 
-/// The small Sedov blast on 2 ranks, 4 flow cells, a checkpoint every 7 steps (and `extra`
-/// flags), run twice: into `whole` and into `ck` (whose last checkpoint a test resumes).
+/// The small Sedov blast on 2 ranks, 4 flow cells (and `extra` flags), run twice: into
+/// `whole` without checkpoints and into `ck` with a checkpoint every 7 steps (whose last
+/// checkpoint a test resumes).
 fn two_rank_runs(whole: &Path, ck: &Path, extra: &[&str]) {
     let base = [
         "run",
@@ -214,13 +215,12 @@ fn two_rank_runs(whole: &Path, ck: &Path, extra: &[&str]) {
         "4",
         "--decomposition",
         "flow",
-        "--checkpoint-every",
-        "7",
     ];
-    for out in [whole, ck] {
+    for (out, ckpt) in [(whole, &[][..]), (ck, &["--checkpoint-every", "7"][..])] {
         let mut m = mpirun();
         m.args(["-np", "2", csph()])
             .args(base)
+            .args(ckpt)
             .args(extra)
             .arg("--out")
             .arg(out);
@@ -242,7 +242,7 @@ fn a_run_resumed_under_mpi_equals_the_uninterrupted_run() {
     m.args(["-np", "2", csph(), "resume", &ck.display().to_string()]);
     let o = run_with_limit(m, Duration::from_secs(180));
     assert!(o.status.success(), "mpirun -np 2 resume failed\n{}", text(&o));
-    // bitwise: the checkpoint step is a rebuild step in both runs
+    // bitwise: the checkpoint forces no rebuild, and the resumed cells start from their lists
     let d = max_diff(&whole.join("final.csv"), &ck.join("final.csv"));
     assert_eq!(d, 0.0, "resumed under MPI differs from the uninterrupted run by {d:e}");
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -381,4 +381,49 @@ fn a_rank_that_dies_ends_the_job_with_an_error() {
         !dir.join("final.csv").exists(),
         "a final state was written without rank 1"
     );
+}
+
+#[test]
+fn a_stalled_rank_is_ended_by_the_watchdog() {
+    // SIGSTOP on rank 1 (cell 3) at step 5: its progress thread stops beating, rank 0's
+    // watchdog names it after CSPH_WATCHDOG_S and aborts the job; without the watchdog the
+    // job would wait forever
+    let dir = scratch("stall");
+    let mut m = mpirun();
+    m.env("CSPH_INJECT_FAULT", "stall:3:5")
+        .env("CSPH_WATCHDOG_S", "3")
+        .args(["-x", "CSPH_INJECT_FAULT", "-x", "CSPH_WATCHDOG_S", "-np", "2", csph()])
+        .args(["run", "inputs/sod.toml", "--quiet", "--cells", "4", "--out"])
+        .arg(&dir)
+        .args(["--set", "lattice.spacing=0.01", "--set", "t_end=0.08"]);
+    let t0 = Instant::now();
+    let o = run_with_limit(m, Duration::from_secs(90));
+    assert!(!o.status.success(), "a stalled rank went unnoticed\n{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("the process stops at step 5"), "{}", text(&o));
+    assert!(
+        err.contains("watchdog: rank 1 has given no sign of life"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        !dir.join("final.csv").exists(),
+        "a final state was written without rank 1"
+    );
+    eprintln!("stalled job ended after {:.1} s", t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn mpirun_without_cells_runs_one_cell_per_rank() {
+    let dir = scratch("default_cells");
+    let mut m = mpirun();
+    m.args(["-np", "2", csph()])
+        .args(["run", "inputs/sod.toml", "--quiet", "--out"])
+        .arg(&dir)
+        .args(["--set", "lattice.spacing=0.01", "--set", "t_end=0.02"]);
+    let o = run_with_limit(m, Duration::from_secs(120));
+    assert!(o.status.success(), "{}", text(&o));
+    let summary = std::fs::read_to_string(dir.join("summary.json")).expect("summary");
+    assert!(summary.contains("\"ranks\": 2"), "{summary}");
+    assert!(summary.contains("\"cells\": 2"), "{summary}");
 }

@@ -13,7 +13,8 @@
 #   * --time-limit: csph's own budget, from the job's remaining time, with a margin it
 #     measures (3 × its slowest recent step + 2 × its last checkpoint write + 1 s).
 # The resumed jobs may use another number of nodes (RANKS, CELLS): the particles are then
-# decomposed afresh, and the result equals one uninterrupted run to round-off.
+# decomposed afresh, and the result equals one uninterrupted run to round-off. The mode
+# flags are the scene's [decomposition] table or whatever follows OUT.
 #SBATCH --job-name=csph-chain
 #SBATCH --nodes=2
 #SBATCH --ntasks-per-node=32
@@ -27,9 +28,28 @@ set -uo pipefail
 SCENE=${1:?usage: sbatch csph-chain.sbatch SCENE OUT [extra csph run flags]}
 OUT=${2:?usage: sbatch csph-chain.sbatch SCENE OUT [extra csph run flags]}
 shift 2
-CSPH=${CSPH:-$SLURM_SUBMIT_DIR/target/release/csph}
+CSPH=${CSPH:-${SLURM_SUBMIT_DIR:-.}/target/release/csph}
 RANKS=${SLURM_NTASKS:?not inside a Slurm allocation}
-CELLS=${CELLS:-$((4 * RANKS))}
+PARTICLES_PER_CELL=${PARTICLES_PER_CELL:-20000}
+# srun's MPI plugin: pmix (Open MPI 4/5, MPICH with PMIx), pmi2 (older MPICH, Intel MPI);
+# `srun --mpi=list` shows the site's
+SRUN_MPI=${SRUN_MPI:-pmix}
+# cells: one per PARTICLES_PER_CELL particles of the scene (with its --set overrides), at
+# least one and at most 8 per rank (as in csph.sbatch)
+if [ -z "${CELLS:-}" ]; then
+  SETS=()
+  ARGS=("$@")
+  for ((i = 0; i < ${#ARGS[@]}; i++)); do
+    if [ "${ARGS[$i]}" = "--set" ] && [ $((i + 1)) -lt ${#ARGS[@]} ]; then
+      SETS+=(--set "${ARGS[$((i + 1))]}")
+    fi
+  done
+  N=$("$CSPH" check "$SCENE" "${SETS[@]}" | sed -n 's/.*: ok (\([0-9]*\) particles.*/\1/p')
+  [ -n "$N" ] || { echo "csph check $SCENE did not report a particle count" >&2; exit 1; }
+  CELLS=$(( N / PARTICLES_PER_CELL ))
+  [ "$CELLS" -ge "$RANKS" ] || CELLS=$RANKS
+  [ "$CELLS" -le $((8 * RANKS)) ] || CELLS=$((8 * RANKS))
+fi
 MAX_JOBS=${MAX_JOBS:-20}          # a chain that makes no progress stops here
 JOB_INDEX=${JOB_INDEX:-1}
 # the script the next job runs: the file submitted (Slurm runs a spooled copy of it as $0)
@@ -59,10 +79,10 @@ if [ "$LIMIT_S" -lt 1 ]; then LIMIT_S=1; fi
 
 if [ -f "$OUT/checkpoint.bin" ] && [ "$JOB_INDEX" -gt 1 ]; then
   echo "job $JOB_INDEX of the chain: resuming $OUT on $RANKS ranks, $CELLS cells"
-  srun --cpu-bind=cores "$CSPH" resume "$OUT" --cells "$CELLS" --time-limit "$LIMIT_S"
+  srun --mpi="$SRUN_MPI" --cpu-bind=cores "$CSPH" resume "$OUT" --cells "$CELLS" --time-limit "$LIMIT_S"
 else
   echo "job $JOB_INDEX of the chain: running $SCENE into $OUT"
-  srun --cpu-bind=cores "$CSPH" run "$SCENE" --out "$OUT" --quiet --overwrite \
+  srun --mpi="$SRUN_MPI" --cpu-bind=cores "$CSPH" run "$SCENE" --out "$OUT" --quiet --overwrite \
     --cells "$CELLS" --threads 1 --time-limit "$LIMIT_S" "$@"
 fi
 STATUS=$?

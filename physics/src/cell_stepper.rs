@@ -13,7 +13,7 @@ use crate::error::PhysicsError;
 use crate::halo::Halo;
 use crate::kernel::Kernel;
 use crate::scheme::PairScheme;
-use crate::stepper::{Stepper, StepperConfig, StepperStats};
+use crate::stepper::{BuildState, Stepper, StepperConfig, StepperStats};
 use crate::store::Particles;
 use nalgebra::Matrix3;
 
@@ -40,6 +40,8 @@ pub trait CellStepper<const D: usize>: Send {
     fn reach_factor(&self) -> f64;
     fn needs_prepass(&self) -> bool;
     fn invalidate(&mut self);
+    fn build_state(&self) -> BuildState<D>;
+    fn restore(&mut self, p: &Particles<D>, s: &BuildState<D>) -> Result<(), PhysicsError>;
     fn initialise(&mut self, p: &mut Particles<D>) -> Result<(), PhysicsError>;
     fn update_state(&mut self, p: &mut Particles<D>) -> Result<(), PhysicsError>;
     fn kick_drift(&mut self, p: &mut Particles<D>, dt: f64);
@@ -122,6 +124,12 @@ where
     }
     fn invalidate(&mut self) {
         Stepper::invalidate(self)
+    }
+    fn build_state(&self) -> BuildState<D> {
+        Stepper::build_state(self)
+    }
+    fn restore(&mut self, p: &Particles<D>, s: &BuildState<D>) -> Result<(), PhysicsError> {
+        Stepper::restore(self, p, s)
     }
     fn initialise(&mut self, p: &mut Particles<D>) -> Result<(), PhysicsError> {
         Stepper::initialise(self, p)

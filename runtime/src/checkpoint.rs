@@ -3,8 +3,12 @@
 //!
 //! A file is a head — [`CheckpointMeta`]: format version, scene fingerprint, driver,
 //! decomposition, the coordinator's state, and an index of the cells' particle blocks
-//! ([`BlockIndex`]: count, bounding box, length) — followed by one block per cell (its
-//! [`ParticleBatch`], in store order). [`CheckpointFile::open`] decodes the head alone;
+//! ([`BlockIndex`]: count, bounding box, lengths, CRC-32s) — then the head's own CRC-32 (4
+//! bytes, little-endian), then one block per cell: its [`ParticleBatch`], in store order, and
+//! the runtime's [`CellLists`] of the cell (its pair lists and halos: a resume on the same
+//! cells needs no rebuild, so checkpointing does not change a number). A flipped
+//! bit anywhere is refused on reading (the head when the file is opened, a block when it is
+//! read), naming the file and the part. [`CheckpointFile::open`] decodes the head alone;
 //! [`CheckpointFile::cell`] then seeks to one block. A resume on the same cells reads on each
 //! rank the blocks of the cells placed there; one on other cells streams the blocks one at
 //! a time and keeps the particles of its own new cells, so no process ever holds the whole
@@ -19,8 +23,9 @@ use csph_physics::store::Particles;
 use serde::{Deserialize, Serialize};
 
 use crate::config::DecompositionConfig;
+use crate::emulate::Emulation;
 use crate::error::CheckpointError;
-use crate::message::{CoordinatorState, ParticleBatch};
+use crate::message::{CellLists, CoordinatorState, ParticleBatch};
 use crate::output::write_atomic_with;
 
 /// Which driver wrote a checkpoint (any driver reads any: a resume re-decomposes).
@@ -45,6 +50,8 @@ pub struct CheckpointHeader {
     pub driver: CheckpointDriver,
     /// Its decomposition (cells, threads, ...).
     pub config: DecompositionConfig,
+    /// The emulated ranks it ran on, if any.
+    pub emulation: Option<Emulation>,
 }
 
 /// Where one cell's particles are in the file, and what they span.
@@ -58,6 +65,12 @@ pub struct BlockIndex<const D: usize> {
     pub lo: Vector<D>,
     /// Largest position, per axis.
     pub hi: Vector<D>,
+    /// CRC-32 of the encoded block.
+    pub crc: u32,
+    /// Encoded length of the cell's lists after its particles, bytes (0: none).
+    pub list_bytes: u64,
+    /// CRC-32 of the encoded lists.
+    pub list_crc: u32,
 }
 
 /// A checkpoint without its particles: the head of the file.
@@ -71,6 +84,8 @@ pub struct CheckpointMeta<const D: usize> {
     pub driver: CheckpointDriver,
     /// Decomposition parameters of the run.
     pub config: DecompositionConfig,
+    /// The emulated ranks it ran on, if any (read with the head: a resume keeps them).
+    pub emulation: Option<Emulation>,
     /// Coordinator state (time, step, generators, next command, histories, ...).
     pub state: CoordinatorState<D>,
     /// Each cell's pair-list rebuild count.
@@ -97,6 +112,9 @@ pub struct Checkpoint<const D: usize> {
     pub state: CoordinatorState<D>,
     /// Each cell's particles, in store order.
     pub cells: Vec<ParticleBatch<D>>,
+    /// Each cell's lists (the runtime's; `None` for the single-cell driver, which keeps
+    /// [`Checkpoint::stepper`]).
+    pub lists: Vec<Option<CellLists<D>>>,
     /// Each cell's pair-list rebuild count.
     pub rebuilds: Vec<u64>,
     /// The single-cell driver's stepper state (its last pair-list build): a checkpoint of
@@ -119,8 +137,12 @@ impl<const D: usize> Checkpoint<D> {
     pub fn write(&self, path: &Path) -> Result<(), CheckpointError> {
         let mut blocks = Vec::with_capacity(self.cells.len());
         let mut index = Vec::with_capacity(self.cells.len());
-        for b in &self.cells {
+        for (c, b) in self.cells.iter().enumerate() {
             let bytes = bincode::serde::encode_to_vec(b, config()).map_err(CheckpointError::Encode)?;
+            let lists = match self.lists.get(c) {
+                Some(Some(l)) => bincode::serde::encode_to_vec(l, config()).map_err(CheckpointError::Encode)?,
+                _ => Vec::new(),
+            };
             let (mut lo, mut hi) = (
                 Vector::<D>::repeat(f64::INFINITY),
                 Vector::<D>::repeat(f64::NEG_INFINITY),
@@ -134,22 +156,34 @@ impl<const D: usize> Checkpoint<D> {
                 bytes: bytes.len() as u64,
                 lo,
                 hi,
+                crc: crc32fast::hash(&bytes),
+                list_bytes: lists.len() as u64,
+                list_crc: crc32fast::hash(&lists),
             });
             blocks.push(bytes);
+            blocks.push(lists);
         }
         let meta = CheckpointMeta {
             version: self.version,
             scene: self.scene,
             driver: self.driver,
             config: self.config.clone(),
+            emulation: self.state.emulation.as_ref().and_then(|r| {
+                r.network.clone().map(|network| Emulation {
+                    ranks: r.ranks,
+                    network,
+                })
+            }),
             state: self.state.clone(),
             rebuilds: self.rebuilds.clone(),
             stepper: self.stepper.clone(),
             blocks: index,
         };
         let head = bincode::serde::encode_to_vec(&meta, config()).map_err(CheckpointError::Encode)?;
+        let head_crc = crc32fast::hash(&head);
         write_atomic_with(path, |w| {
             w.write_all(&head)?;
+            w.write_all(&head_crc.to_le_bytes())?;
             blocks.iter().try_for_each(|b| w.write_all(b))
         })
         .map_err(CheckpointError::Write)
@@ -183,12 +217,14 @@ impl<const D: usize> Checkpoint<D> {
     pub fn peek(path: &Path) -> Result<CheckpointHeader, CheckpointError> {
         let mut r = Reader::open(path)?;
         r.check_version()?;
-        let (version, scene, driver, config) = r.decode::<(u32, u64, CheckpointDriver, DecompositionConfig)>(false)?;
+        let (version, scene, driver, config, emulation) =
+            r.decode::<(u32, u64, CheckpointDriver, DecompositionConfig, Option<Emulation>)>(false)?;
         Ok(CheckpointHeader {
             version,
             scene,
             driver,
             config,
+            emulation,
         })
     }
 }
@@ -223,11 +259,26 @@ impl<const D: usize> CheckpointFile<D> {
         let mut r = Reader::open(path)?;
         r.check_version()?;
         let meta: CheckpointMeta<D> = r.decode(true)?;
+        let head_len = r.consumed;
+        let mut stored = [0u8; 4];
+        r.read_exact(&mut stored).map_err(|_| {
+            r.decode_error(format!(
+                "the file is truncated ({} bytes): it was cut short (a full disk or an interrupted copy?)",
+                r.len
+            ))
+        })?;
+        if r.head_crc(head_len)? != u32::from_le_bytes(stored) {
+            return Err(r.decode_error(
+                "the file is corrupt: its head fails its checksum (a bit changed on disk or in a copy); \
+                 resume from an intact copy or run again"
+                    .into(),
+            ));
+        }
         let mut at = r.consumed;
         let mut offsets = Vec::with_capacity(meta.blocks.len());
         for b in &meta.blocks {
             offsets.push(at);
-            at = at.saturating_add(b.bytes);
+            at = at.saturating_add(b.bytes).saturating_add(b.list_bytes);
         }
         if at != r.len {
             let why = if at > r.len {
@@ -283,6 +334,13 @@ impl<const D: usize> CheckpointFile<D> {
             dim: D,
             why: format!("cell {c}: {why}"),
         };
+        if crc32fast::hash(&bytes) != index.crc {
+            return Err(fail(
+                "the file is corrupt: the block fails its checksum (a bit changed on disk or in a copy); \
+                 resume from an intact copy or run again"
+                    .into(),
+            ));
+        }
         let (b, used): (ParticleBatch<D>, usize) = bincode::serde::decode_from_slice(&bytes, config())
             .map_err(|e| fail(decode_error_words(&e, bytes.len() as u64)))?;
         if used != bytes.len() || b.len() as u64 != index.particles {
@@ -295,9 +353,55 @@ impl<const D: usize> CheckpointFile<D> {
         Ok(b)
     }
 
+    /// The lists of cell `c` (`None` when the checkpoint holds none for it), read after its
+    /// particles.
+    pub fn cell_lists(&self, c: usize) -> Result<Option<CellLists<D>>, CheckpointError> {
+        let (Some(&at), Some(index)) = (self.offsets.get(c), self.meta.blocks.get(c)) else {
+            return Err(CheckpointError::Decode {
+                path: self.path.clone(),
+                dim: D,
+                why: format!("there is no cell {c} in it"),
+            });
+        };
+        if index.list_bytes == 0 {
+            return Ok(None);
+        }
+        let read = |io| CheckpointError::Read {
+            path: self.path.clone(),
+            io,
+        };
+        let mut f = std::fs::File::open(&self.path).map_err(read)?;
+        f.seek(SeekFrom::Start(at + index.bytes)).map_err(read)?;
+        let mut bytes = vec![0u8; index.list_bytes as usize];
+        f.read_exact(&mut bytes).map_err(read)?;
+        let fail = |why: String| CheckpointError::Decode {
+            path: self.path.clone(),
+            dim: D,
+            why: format!("cell {c}'s lists: {why}"),
+        };
+        if crc32fast::hash(&bytes) != index.list_crc {
+            return Err(fail(
+                "the file is corrupt: they fail their checksum (a bit changed on disk or in a copy); resume \
+                 from an intact copy or run again"
+                    .into(),
+            ));
+        }
+        let (l, used): (CellLists<D>, usize) = bincode::serde::decode_from_slice(&bytes, config())
+            .map_err(|e| fail(decode_error_words(&e, bytes.len() as u64)))?;
+        if used != bytes.len() {
+            return Err(fail(
+                "the file is corrupt (the lists are shorter than their index says)".into(),
+            ));
+        }
+        Ok(Some(l))
+    }
+
     /// The whole checkpoint in memory.
     pub fn load_all(self) -> Result<Checkpoint<D>, CheckpointError> {
         let cells = (0..self.cells()).map(|c| self.cell(c)).collect::<Result<Vec<_>, _>>()?;
+        let lists = (0..self.cells())
+            .map(|c| self.cell_lists(c))
+            .collect::<Result<Vec<_>, _>>()?;
         let m = self.meta;
         Ok(Checkpoint {
             version: m.version,
@@ -306,6 +410,7 @@ impl<const D: usize> CheckpointFile<D> {
             config: m.config,
             state: m.state,
             cells,
+            lists,
             rebuilds: m.rebuilds,
             stepper: m.stepper,
         })
@@ -374,6 +479,25 @@ impl Reader {
             })?;
         self.consumed = 0;
         Ok(())
+    }
+
+    /// CRC-32 of the first `len` bytes of the file (the head).
+    fn head_crc(&self, len: u64) -> Result<u32, CheckpointError> {
+        let read = |io| CheckpointError::Read {
+            path: self.path.clone(),
+            io,
+        };
+        let mut f = std::fs::File::open(&self.path).map_err(read)?;
+        let mut h = crc32fast::Hasher::new();
+        let mut buf = vec![0u8; 1 << 16];
+        let mut left = len;
+        while left > 0 {
+            let n = (left as usize).min(buf.len());
+            f.read_exact(&mut buf[..n]).map_err(read)?;
+            h.update(&buf[..n]);
+            left -= n as u64;
+        }
+        Ok(h.finalize())
     }
 
     fn header_error(&self, why: String) -> CheckpointError {
@@ -449,6 +573,7 @@ mod tests {
             config: DecompositionConfig::default(),
             state: CoordinatorState::new(vec![Vector::<2>::zeros(); 3]),
             cells: vec![batch(0..5), batch(5..5), batch(5..12)],
+            lists: vec![None; 3],
             rebuilds: vec![1, 2, 3],
             stepper: None,
         }
@@ -493,6 +618,37 @@ mod tests {
         std::fs::write(&path, b"").expect("empty");
         let e = Checkpoint::<2>::read(&path).expect_err("an empty file").to_string();
         assert!(e.contains("truncated") && e.contains("checkpoint.bin"), "{e}");
+    }
+
+    #[test]
+    fn a_flipped_bit_is_refused_in_the_head_and_in_a_block() {
+        let path = scratch("flipped").join("checkpoint.bin");
+        let ck = checkpoint(7);
+        ck.write(&path).expect("write");
+        let bytes = std::fs::read(&path).expect("read");
+        let index = CheckpointFile::<2>::open(&path).expect("intact").meta.blocks;
+        let blocks: u64 = index.iter().map(|b| b.bytes).sum();
+        let head_end = bytes.len() - blocks as usize;
+        // every fifth bit of the last block (cell 2), then bits spread over the head and its
+        // checksum
+        let block2 = head_end + (index[0].bytes + index[1].bytes) as usize;
+        for bit in (block2 * 8..bytes.len() * 8).step_by(5) {
+            let mut b = bytes.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            std::fs::write(&path, &b).expect("flip");
+            let f = CheckpointFile::<2>::open(&path).expect("the head is intact");
+            let e = f.cell(2).expect_err("a flipped bit in cell 2's block").to_string();
+            assert!(e.contains("checksum") && e.contains("cell 2"), "bit {bit}: {e}");
+            assert_eq!(f.cell(0).expect("cell 0 is intact"), ck.cells[0]);
+        }
+        for bit in (0..head_end * 8).step_by(7) {
+            let mut b = bytes.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            std::fs::write(&path, &b).expect("flip");
+            // the version or the lengths may break first; never a silent success
+            let e = Checkpoint::<2>::read(&path).expect_err("a flipped bit in the head");
+            assert!(e.to_string().contains("checkpoint.bin"), "bit {bit}: {e}");
+        }
     }
 
     #[test]

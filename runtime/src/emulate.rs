@@ -739,6 +739,30 @@ impl Clocks {
         }
     }
 
+    /// Continues the record of an interrupted run (its report at its last checkpoint): the
+    /// steps, moves and the first rebuild's halo fraction carry over when it ran on as many
+    /// ranks; on another rank count the record starts afresh.
+    pub fn continue_from(&self, before: &EmulationReport) {
+        if before.ranks != self.ranks {
+            return;
+        }
+        if let Ok(mut rep) = self.report.lock() {
+            let mut steps = before.steps.clone();
+            steps.append(&mut rep.steps);
+            rep.steps = steps;
+            rep.moves += before.moves;
+            rep.moved_bytes += before.moved_bytes;
+            if rep.halo_fraction_end == 0.0 {
+                rep.halo_fraction_end = before.halo_fraction_end;
+            }
+        }
+        if let Ok(mut h) = self.halo_start.lock()
+            && before.halo_fraction_start > 0.0
+        {
+            *h = Some(before.halo_fraction_start);
+        }
+    }
+
     /// Everything recorded.
     pub fn report(&self) -> EmulationReport {
         let mut r = self.report.lock().map(|r| r.clone()).unwrap_or_default();

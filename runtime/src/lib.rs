@@ -40,6 +40,7 @@ pub mod coordinator;
 pub mod emulate;
 pub mod error;
 pub mod geometry;
+pub mod launcher;
 pub mod message;
 #[cfg(feature = "mpi")]
 pub mod mpi;
@@ -78,7 +79,7 @@ pub use output::{MergedFrame, NoOutput, OutputSink, SinkError};
 
 use crate::coordinator::Coordinator;
 use crate::emulate::{Clocks, Emulation, EmulationReport};
-use crate::message::{Message, ParticleBatch, TraceEvent};
+use crate::message::{CellLists, Message, ParticleBatch, TraceEvent};
 use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receiver, Transport};
 
 /// Version of the message vocabulary and checkpoint format (bumped when they change; 5: the
@@ -86,8 +87,9 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 /// coordinator state keeps the window's exchange times, for the `busy` load; 9: a checkpoint
 /// stores the fingerprint of the scene it belongs to, [`Checkpoint::scene`]; 10: any driver
 /// writes one, [`Checkpoint::driver`], with the single-cell stepper's state and the step
-/// history).
-pub const PROTOCOL_VERSION: u32 = 11;
+/// history; 12: CRC-32s of a checkpoint's head and blocks, and the emulation so far in the
+/// coordinator state).
+pub const PROTOCOL_VERSION: u32 = 12;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]
@@ -407,16 +409,26 @@ pub fn run_distributed_boxed<const D: usize>(
     let here = distribution.is_mpi().then(|| distribution.rank());
     let mine = |rank_of: &[usize], c: usize| here.is_none_or(|r| rank_of[c] == r);
     // cells' particles, the coordinator's starting state and the cells' placement weights
-    let (cell_parts, state, weights, fresh): (Vec<Particles<D>>, CoordinatorState<D>, Vec<f64>, bool) = match start {
+    // (and, resuming on the same cells, their lists: no rebuild at the checkpoint)
+    type Started<const D: usize> = (
+        Vec<Particles<D>>,
+        Vec<Option<CellLists<D>>>,
+        CoordinatorState<D>,
+        Vec<f64>,
+        bool,
+    );
+    let (cell_parts, cell_lists, state, weights, fresh): Started<D> = match start {
         Start::Fresh(all) => {
             cfg.validate(all.len())?;
             let (parts, gens) = decompose(all, cfg, &domain, grads);
             let weights = parts.iter().map(|p| p.len() as f64 + 1.0).collect();
-            (parts, CoordinatorState::new(gens), weights, true)
+            let none = vec![None; parts.len()];
+            (parts, none, CoordinatorState::new(gens), weights, true)
         }
         Start::Continue(f) => {
             let (parts, gens, weights) = continue_decomposed(&f, cfg, &domain, grads, ranks, here)?;
-            (parts, f.meta.state.continued(gens), weights, false)
+            let none = vec![None; parts.len()];
+            (parts, none, f.meta.state.continued(gens), weights, false)
         }
         Start::Resume(f) => {
             if f.cells() != n {
@@ -435,7 +447,26 @@ pub fn run_distributed_boxed<const D: usize>(
                 })
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(RuntimeError::Checkpoint)?;
-            (parts, f.meta.state.clone(), weights, false)
+            let lists = (0..n)
+                .map(|c| match mine(&rank_of, c) {
+                    true => f.cell_lists(c),
+                    false => Ok(None),
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(RuntimeError::Checkpoint)?;
+            let mut state = f.meta.state.clone();
+            // a checkpoint without every cell's lists resumes with a rebuild (the index in the
+            // head says, the same on every rank)
+            if f.meta.blocks.iter().any(|b| b.list_bytes == 0)
+                && let Some(next) = state.next.as_mut()
+                && !next.rebuild
+            {
+                next.rebuild = true;
+                next.late = false;
+                next.generators = Some(state.generators.clone());
+                next.frame_velocity = state.frame_velocity;
+            }
+            (parts, lists, state, weights, false)
         }
     };
     #[cfg(not(feature = "mpi"))]
@@ -492,6 +523,7 @@ pub fn run_distributed_boxed<const D: usize>(
             launch(
                 spec,
                 cell_parts,
+                cell_lists,
                 state,
                 make_stepper,
                 sink,
@@ -505,11 +537,15 @@ pub fn run_distributed_boxed<const D: usize>(
         }
         Distribution::Emulated(e) => {
             let clocks = Arc::new(Clocks::new(e.network.clone(), rank_of[..n].to_vec(), ranks));
+            if let Some(before) = &state.emulation {
+                clocks.continue_from(before);
+            }
             let (transport, rxs) = EmulatedTransport::<D>::new(n_ep, clocks.clone());
             let rxs = rxs.into_iter().map(Some).collect();
             launch(
                 spec,
                 cell_parts,
+                cell_lists,
                 state,
                 make_stepper,
                 sink,
@@ -543,6 +579,7 @@ pub fn run_distributed_boxed<const D: usize>(
             let res = launch(
                 spec,
                 cell_parts,
+                cell_lists,
                 state,
                 make_stepper,
                 sink,
@@ -722,6 +759,7 @@ struct Host<const D: usize> {
 fn launch<const D: usize, T>(
     spec: &RunSpec<D>,
     cell_parts: Vec<Particles<D>>,
+    cell_lists: Vec<Option<CellLists<D>>>,
     state: CoordinatorState<D>,
     make_stepper: &dyn Fn() -> Result<BoxedStepper<D>, PhysicsError>,
     sink: Box<dyn OutputSink<D>>,
@@ -828,19 +866,35 @@ where
     });
     let trace_steps = cfg.trace_steps;
     let stop_probe = Arc::new(AtomicBool::new(false));
+    // the cells (restored from their lists where a checkpoint holds them), before the
+    // runtime runs them
+    let mut cells = Vec::with_capacity(n);
+    for (c, (((p, lists), st), rx)) in cell_parts
+        .into_iter()
+        .zip(cell_lists)
+        .zip(steppers)
+        .zip(rxs)
+        .enumerate()
+    {
+        let (Some(st), Some(rx)) = (st, rx) else {
+            continue;
+        };
+        let mut cell = cell::Cell::new(c, n, p, st, gens0[c], transport.clone(), rx, epoch, trace_steps);
+        cell.time = t_now;
+        if let Some(l) = lists {
+            cell.restore_lists(l)
+                .map_err(|source| RuntimeError::Setup { cell: c, source })?;
+        }
+        cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
+        cell.probes = probes.clone();
+        cell.tree = tree::Tree::new(n, fanout);
+        cell.late_skin = late_skin;
+        cell.exchange = cfg.exchange;
+        cells.push(cell);
+    }
     let outcome = rt.block_on(async {
         let mut handles = Vec::with_capacity(n);
-        for (c, ((p, st), rx)) in cell_parts.into_iter().zip(steppers).zip(rxs).enumerate() {
-            let (Some(st), Some(rx)) = (st, rx) else {
-                continue;
-            };
-            let mut cell = cell::Cell::new(c, n, p, st, gens0[c], transport.clone(), rx, epoch, trace_steps);
-            cell.time = t_now;
-            cell.pool = host.as_ref().map(|(_, pool)| pool.clone());
-            cell.probes = probes.clone();
-            cell.tree = tree::Tree::new(n, fanout);
-            cell.late_skin = late_skin;
-            cell.exchange = cfg.exchange;
+        for cell in cells {
             handles.push(tokio::spawn(cell.run()));
         }
         let host_task = host.map(|(mut hrx, pool)| {

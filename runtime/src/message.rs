@@ -464,6 +464,32 @@ pub struct Frame<const D: usize> {
     pub particles: ParticleBatch<D>,
     /// Pair-list rebuilds this cell did.
     pub rebuilds: u64,
+    /// A checkpoint's frame: the cell's pair lists and halos, so that a resumed run needs
+    /// no rebuild at the checkpoint and takes the steps the uninterrupted run takes.
+    #[serde(default)]
+    pub lists: Option<Box<CellLists<D>>>,
+}
+
+/// What a cell carries from step to step besides its particles: the state of its last
+/// pair-list build (from which its own list is made again, [`csph_physics::stepper::BuildState`]), its links, the
+/// members it sends on each link, the halos it last received and its own–halo pair lists.
+/// A cell restored from it takes its next step as if it had never stopped.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CellLists<const D: usize> {
+    /// The stepper's last build.
+    pub build: csph_physics::stepper::BuildState<D>,
+    /// Links of the last rebuild.
+    pub links: Vec<Link<D>>,
+    /// Per link: the indices of the members sent on it.
+    pub send_idx: Vec<Vec<u32>>,
+    /// Per link: the halo last received on it.
+    pub halos: Vec<Halo<D>>,
+    /// Per link: the own–halo pairs.
+    pub halo_pairs: Vec<Vec<[u32; 2]>>,
+    /// The last step ended with a late rebuild: the next sends full halos.
+    pub full_due: bool,
+    /// The last late rebuild's smoothing lengths outgrew its links' bound.
+    pub h_short: bool,
 }
 
 /// One entry of a cell's timeline.
@@ -692,6 +718,10 @@ pub struct CoordinatorState<const D: usize> {
     /// The run's communication-overlap books, over every cell and step.
     #[serde(default)]
     pub overlap_total: crate::report::OverlapBooks,
+    /// On emulated ranks, the emulator's record so far (set for a checkpoint; a resumed run
+    /// continues it and, by default, the emulation itself).
+    #[serde(default)]
+    pub emulation: Option<crate::emulate::EmulationReport>,
 }
 
 impl<const D: usize> CoordinatorState<D> {
@@ -730,6 +760,7 @@ impl<const D: usize> CoordinatorState<D> {
             wall_s: 0.0,
             overlap_acc: vec![Default::default(); n],
             overlap_total: Default::default(),
+            emulation: None,
         }
     }
 
@@ -759,6 +790,7 @@ impl<const D: usize> CoordinatorState<D> {
         s.step_stats = self.step_stats.clone();
         s.wall_s = self.wall_s;
         s.overlap_total = self.overlap_total;
+        s.emulation = self.emulation.clone();
         s.next = self.next.as_ref().map(|c| StepCommand {
             rebuild: true,
             generators: Some(generators),

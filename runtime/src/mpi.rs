@@ -25,6 +25,14 @@
 //! that barrier within a timeout, or a rank that dies, ends the job through `MPI_Abort` or
 //! `mpirun`'s own clean-up — never a hang.
 //!
+//! Watchdog: a rank that stops without dying (SIGSTOP, a node that freezes, a process swapped
+//! out) would leave the others waiting for its messages forever. The progress threads
+//! exchange heartbeats (a one-byte message on a tag of their own, every second: rank 0 to
+//! every rank, every rank to rank 0), whatever the actors are doing, so a rank that is slow
+//! but alive is never mistaken for a stalled one. When rank 0 has heard nothing from a rank,
+//! or a rank nothing from rank 0, for `CSPH_WATCHDOG_S` seconds (default 120; 0 turns the
+//! watchdog off), it names the silent rank and ends the job with `MPI_Abort`.
+//!
 //! Re-placement: when balancing has moved work between ranks (generators move, particles
 //! migrate), the coordinator places the cells again ([`crate::placement::replace_cells`]) and
 //! a cell whose rank changes **moves**: at the start of the step that applies the new
@@ -52,6 +60,10 @@ use crate::message::Message;
 use crate::transport::{Envelope, LocalReceiver, Transport, TransportError, channels};
 
 const TAG: i32 = 17;
+/// The heartbeats' tag.
+const BEAT_TAG: i32 = 18;
+/// A heartbeat's payload (static: a send may outlive any stack frame).
+static BEAT: [u8; 1] = [0];
 
 type Deliver = Box<dyn FnMut(Vec<u8>) -> Result<(), MpiError> + Send>;
 
@@ -91,11 +103,10 @@ impl std::fmt::Debug for MpiWorld {
 
 static WORLD: OnceLock<MpiWorld> = OnceLock::new();
 
-/// True when the process was started by an MPI launcher (`mpirun`, `srun`, ...).
+/// True when the process was started by an MPI launcher (`mpirun`, `srun`, ...; see
+/// [`crate::launcher`]).
 pub fn launched_by_mpi() -> bool {
-    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "PMI_RANK"]
-        .iter()
-        .any(|v| std::env::var_os(v).is_some())
+    crate::launcher::launched()
 }
 
 /// Initialises MPI once per process (when started by an MPI launcher) and starts the
@@ -236,6 +247,7 @@ fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Rece
         .unwrap_or(100)
         .max(1);
     let mut p = Progress {
+        dog: Watchdog::new(rank, size),
         world,
         sends: Vec::new(),
         deliver: None,
@@ -263,8 +275,20 @@ fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Rece
             match r {
                 Req::Send { rank, bytes } => p.post(rank, bytes),
                 Req::AllGather { value, reply } => {
+                    // non-blocking, so that the watchdog still runs if a rank never comes
                     let mut all = vec![0u64; size];
-                    p.world.all_gather_into(&value, &mut all[..]);
+                    let (world, dog) = (&p.world, &mut p.dog);
+                    mpi::request::scope(|sc| {
+                        let mut req = world.immediate_all_gather_into(sc, &value, &mut all[..]);
+                        loop {
+                            match req.test() {
+                                Ok(_) => break,
+                                Err(r) => req = r,
+                            }
+                            dog.tick(world);
+                            std::thread::sleep(Duration::from_micros(20));
+                        }
+                    });
                     let _ = reply.send(all);
                 }
                 Req::Attach(d) => {
@@ -300,6 +324,7 @@ fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Rece
                         p.test_sends();
                         p.poll_incoming();
                     }
+                    p.dog.close(&p.world);
                     drop(p);
                     drop(universe);
                     return;
@@ -308,6 +333,7 @@ fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Rece
         }
         busy |= p.test_sends();
         busy |= p.poll_incoming();
+        p.dog.tick(&p.world);
         idle = if busy {
             Duration::from_micros(2)
         } else {
@@ -316,7 +342,120 @@ fn progress(init: mpsc::Sender<Result<(usize, usize), MpiError>>, rx: mpsc::Rece
     }
 }
 
+/// The heartbeats of one rank's progress thread, and the silence it tolerates.
+struct Watchdog {
+    rank: usize,
+    size: usize,
+    /// Seconds of silence that end the job (`None`: off).
+    limit: Option<Duration>,
+    every: Duration,
+    last_beat: Option<Instant>,
+    /// When each rank was last heard from (rank 0 listens to all; the others to rank 0).
+    heard: Vec<Instant>,
+    sends: Vec<Request<'static, [u8], StaticScope>>,
+    /// False once every rank has reached the end of the run.
+    on: bool,
+}
+
+impl Watchdog {
+    fn new(rank: usize, size: usize) -> Self {
+        let limit = match std::env::var("CSPH_WATCHDOG_S").ok().map(|v| v.trim().parse::<f64>()) {
+            Some(Ok(0.0)) => None,
+            Some(Ok(s)) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
+            Some(_) => {
+                eprintln!("rank {rank}: CSPH_WATCHDOG_S is not a number of seconds: the watchdog uses 120 s");
+                Some(Duration::from_secs(120))
+            }
+            None => Some(Duration::from_secs(120)),
+        };
+        let every = limit.map_or(Duration::from_secs(1), |l| (l / 4).min(Duration::from_secs(1)));
+        Watchdog {
+            rank,
+            size,
+            limit,
+            every,
+            last_beat: None,
+            heard: vec![Instant::now(); size],
+            sends: Vec::new(),
+            on: size > 1 && limit.is_some(),
+        }
+    }
+
+    /// The ranks this one beats to and listens to.
+    fn peers(&self) -> std::ops::Range<usize> {
+        if self.rank == 0 { 1..self.size } else { 0..1 }
+    }
+
+    /// Receives heartbeats, sends this rank's when due, and ends the job when a peer has been
+    /// silent too long.
+    fn tick(&mut self, world: &SimpleCommunicator) {
+        if !self.on {
+            return;
+        }
+        let now = Instant::now();
+        while let Some(m) = world.any_process().immediate_matched_probe_with_tag(BEAT_TAG) {
+            let (_, status) = m.matched_receive_vec::<u8>();
+            if let Some(h) = self.heard.get_mut(status.source_rank() as usize) {
+                *h = now;
+            }
+        }
+        self.test_beats();
+        if self.last_beat.is_none_or(|t| now.duration_since(t) >= self.every) {
+            self.last_beat = Some(now);
+            for r in self.peers() {
+                let req = world
+                    .process_at_rank(r as i32)
+                    .immediate_send_with_tag(StaticScope, &BEAT[..], BEAT_TAG);
+                self.sends.push(req);
+            }
+        }
+        let Some(limit) = self.limit else { return };
+        if let Some(r) = self.peers().find(|&r| now.duration_since(self.heard[r]) > limit) {
+            let line = format!(
+                "error (rank {} of {}): watchdog: rank {r} has given no sign of life for {:.0} s (its \
+                 process is stopped, frozen or cut off): ending the job (CSPH_WATCHDOG_S sets the limit)\n",
+                self.rank,
+                self.size,
+                now.duration_since(self.heard[r]).as_secs_f64()
+            );
+            {
+                use std::io::Write;
+                let _ = std::io::stderr().lock().write_all(line.as_bytes());
+            }
+            world.abort(4);
+        }
+    }
+
+    fn test_beats(&mut self) {
+        let mut keep = Vec::with_capacity(self.sends.len());
+        for r in std::mem::take(&mut self.sends) {
+            if let Err(r) = r.test() {
+                keep.push(r);
+            }
+        }
+        self.sends = keep;
+    }
+
+    /// Stops beating at the end of the run: the beats in flight complete (a rank that has
+    /// finished does not wait for them) and the silence is no longer watched.
+    fn close(&mut self, world: &SimpleCommunicator) {
+        self.on = false;
+        let deadline = Instant::now() + Duration::from_secs(1);
+        while !self.sends.is_empty() && Instant::now() < deadline {
+            self.test_beats();
+            while let Some(m) = world.any_process().immediate_matched_probe_with_tag(BEAT_TAG) {
+                let _ = m.matched_receive_vec::<u8>();
+            }
+        }
+        // a beat that never completed sends from a static buffer: leaving its request is safe
+        for r in self.sends.drain(..) {
+            std::mem::forget(r);
+        }
+    }
+}
+
 struct Progress {
+    dog: Watchdog,
     world: SimpleCommunicator,
     sends: Vec<PendingSend>,
     deliver: Option<Deliver>,
@@ -389,6 +528,7 @@ impl Progress {
         while !self.sends.is_empty() {
             self.test_sends();
             self.poll_incoming();
+            self.dog.tick(&self.world);
             if Instant::now() > deadline {
                 return Err(MpiError::SendsIncomplete {
                     count: self.sends.len(),
@@ -400,10 +540,14 @@ impl Progress {
         let mut barrier = self.world.immediate_barrier();
         loop {
             match barrier.test() {
-                Ok(_) => return Ok(()),
+                Ok(_) => {
+                    self.dog.close(&self.world);
+                    return Ok(());
+                }
                 Err(b) => barrier = b,
             }
             self.poll_incoming();
+            self.dog.tick(&self.world);
             if Instant::now() > deadline {
                 // the request cannot be dropped incomplete; the caller aborts the job
                 std::mem::forget(barrier);

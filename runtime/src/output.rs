@@ -179,16 +179,18 @@ where
     String::from_utf8(bytes).unwrap_or_else(|e| panic!("CSV text: {e}"))
 }
 
-/// `load.csv`: one row per balancing step: step, time, imbalance (max/mean load), emulated
-/// compute share, rank imbalance (max/mean compute of the ranks), cells moved to another
-/// rank, then the load of every cell.
+/// `load.csv`: one row per balancing step: step, time, imbalance (max/mean load), the compute
+/// share ([`LoadRow::compute_share`]: Σ compute / (cores · step time) over the window), the
+/// bound load balance alone puts on it ([`LoadRow::balance_bound`]), rank imbalance (max/mean
+/// compute of the ranks), cells moved to another rank, then the load of every cell.
 pub fn load_csv(rows: &[LoadRow]) -> String {
     let n = rows.first().map(|r| r.load.len()).unwrap_or(0);
     let mut header: Vec<String> = [
         "step",
         "time",
         "imbalance",
-        "emulated_share",
+        "compute_share",
+        "balance_bound",
         "rank_imbalance",
         "moved",
         "hidden_fraction",
@@ -205,7 +207,8 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
             r.step.to_string(),
             format!("{:e}", r.time),
             format!("{:.6}", r.imbalance),
-            format!("{:.6}", r.emulated_share),
+            format!("{:.6}", r.compute_share),
+            format!("{:.6}", r.balance_bound),
             format!("{:.6}", r.rank_imbalance),
             r.moved.to_string(),
         ];
@@ -228,7 +231,8 @@ pub fn load_csv(rows: &[LoadRow]) -> String {
 }
 
 /// `work.csv`: one row per balancing step and cell, with the cell's sums over the window:
-/// compute and exchange seconds, own pairs, halo pairs and particles (summed over the steps).
+/// compute and exchange seconds, own pairs, halo pairs, its particles (the mean count over the
+/// window's steps) and particle-steps (the sum).
 /// What a cost model of the pair passes is fitted to (BENCHMARKS.md, issue 3, session 17).
 pub fn work_csv(rows: &[LoadRow]) -> String {
     let header = [
@@ -239,6 +243,7 @@ pub fn work_csv(rows: &[LoadRow]) -> String {
         "own_pairs",
         "halo_pairs",
         "particles",
+        "particle_steps",
         "comm_s",
         "hidden_s",
         "exposed_wait_s",
@@ -258,6 +263,11 @@ pub fn work_csv(rows: &[LoadRow]) -> String {
                 format!("{ex:e}"),
                 w[0].to_string(),
                 w[1].to_string(),
+                if r.steps > 0 {
+                    format!("{:.0}", w[2] / r.steps as f64)
+                } else {
+                    w[2].to_string()
+                },
                 w[2].to_string(),
                 format!("{:e}", o.comm_s),
                 format!("{:e}", o.hidden_s),
@@ -428,14 +438,17 @@ pub(crate) fn writer_loop<const D: usize, R: Receiver<D>>(
                 continue;
             };
             let fr: Vec<Frame<D>> = fr.into_iter().flatten().collect();
+            let rebuilds: Vec<u64> = fr.iter().map(|f| f.rebuilds).collect();
+            let (cells, lists) = fr.into_iter().map(|f| (f.particles, f.lists.map(|l| *l))).unzip();
             let ck = Checkpoint {
                 version: crate::PROTOCOL_VERSION,
                 scene,
                 driver: CheckpointDriver::Runtime,
                 config: config.clone(),
                 state,
-                rebuilds: fr.iter().map(|f| f.rebuilds).collect(),
-                cells: fr.into_iter().map(|f| f.particles).collect(),
+                rebuilds,
+                lists,
+                cells,
                 stepper: None,
             };
             if let Some(p) = &checkpoint_path {

@@ -83,9 +83,20 @@ pub struct LoadRow {
     pub overlap: Vec<OverlapBooks>,
     /// max L / mean L.
     pub imbalance: f64,
-    /// Σ compute / (N · max compute): the compute share of step time if every cell had its own
-    /// core and a step lasted as long as the slowest cell's compute.
-    pub emulated_share: f64,
+    /// The compute share: Σ compute seconds / (P · Σ step seconds) over the window's steps,
+    /// the part of the cores' time spent computing, with P the emulated ranks (step seconds
+    /// in virtual time: the emulator's own compute share over the same steps) or, on real
+    /// ranks and threads, ranks × worker threads (wall seconds).
+    #[serde(default)]
+    pub compute_share: f64,
+    /// Σ compute / (N · max compute) over the N cells: the compute share that load balance
+    /// alone allows (every cell on its own core, a step as long as the slowest cell's compute,
+    /// no communication): an upper bound of `compute_share` on one cell per core.
+    #[serde(alias = "emulated_share")]
+    pub balance_bound: f64,
+    /// Steps in the window.
+    #[serde(default)]
+    pub steps: u64,
     /// Max / mean of the ranks' compute seconds over the window (1 on one rank).
     #[serde(default)]
     pub rank_imbalance: f64,

@@ -30,11 +30,6 @@ pub const MARGIN_FLOOR_S: f64 = 1.0;
 /// shared file system's; the measured time replaces it after the first checkpoint).
 pub const CHECKPOINT_BYTES_PER_S: f64 = 50e6;
 
-/// Steps the runtime may wait after a signal for a step that rebuilds its pair lists anyway
-/// (a checkpoint there changes nothing, so the resumed run is bitwise the uninterrupted
-/// one); after that it forces the rebuild and checkpoints.
-pub const SIGNAL_WAIT_STEPS: u64 = 20;
-
 /// Why a run stopped early with a checkpoint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -134,21 +129,6 @@ impl StopRule {
             None
         }
     }
-
-    /// At a step boundary of the runtime, whose checkpoints force a pair-list rebuild unless
-    /// the step rebuilds anyway (`rebuilds`): a signal waits up to [`SIGNAL_WAIT_STEPS`]
-    /// (counted in `waited`) for such a step, the budget takes one from two margins before
-    /// its end on and forces one at one margin.
-    pub fn check_at_rebuild(&self, pace: &StepPace, rebuilds: bool, waited: &mut u64) -> Option<Interrupt> {
-        if self.signalled() {
-            *waited += 1;
-            return (rebuilds || *waited > SIGNAL_WAIT_STEPS).then_some(Interrupt::Signal);
-        }
-        if self.budget_spent(pace, 1.0) || (rebuilds && self.budget_spent(pace, 2.0)) {
-            return Some(Interrupt::TimeLimit);
-        }
-        None
-    }
 }
 
 /// The wall times of the last [`PACE_WINDOW`] steps.
@@ -208,23 +188,5 @@ mod tests {
         assert!((3.0 * 0.02 + 2.0 + MARGIN_FLOOR_S..4.0).contains(&m), "{m}");
         r.record_checkpoint(0.25);
         assert!((r.checkpoint_cost_s() - 0.25).abs() < 1e-12);
-    }
-
-    #[test]
-    fn a_signal_waits_for_a_rebuild_a_bounded_number_of_steps() {
-        let rule = StopRule::new(None);
-        let pace = StepPace::default();
-        let mut waited = 0;
-        assert_eq!(rule.check_at_rebuild(&pace, false, &mut waited), None);
-        rule.signal_flag().store(true, Ordering::Relaxed);
-        for _ in 0..SIGNAL_WAIT_STEPS {
-            assert_eq!(rule.check_at_rebuild(&pace, false, &mut waited), None);
-        }
-        assert_eq!(
-            rule.check_at_rebuild(&pace, false, &mut waited),
-            Some(Interrupt::Signal)
-        );
-        let mut waited = 0;
-        assert_eq!(rule.check_at_rebuild(&pace, true, &mut waited), Some(Interrupt::Signal));
     }
 }

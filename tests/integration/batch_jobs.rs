@@ -166,7 +166,7 @@ fn a_time_limit_stops_in_time_and_the_run_resumes() {
 }
 
 /// A parallel run stopped by a signal continues bitwise on its own decomposition: the
-/// checkpoint waits for a step that rebuilds anyway.
+/// checkpoint carries the cells' lists and forces no rebuild.
 #[test]
 fn sigterm_checkpoints_a_parallel_run_and_the_resume_is_bitwise() {
     let cells = ["--cells", "4", "--threads", "2", "--decomposition", "flow"];
@@ -395,6 +395,16 @@ fn a_corrupt_or_foreign_checkpoint_is_refused() {
     let o = csph(&["resume", s(&a)]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("checkpoint.bin"), "{}", stderr(&o));
+    // one flipped bit among the particles (near the end: the last cell's block), and one in
+    // the head: refused by the checksums, not resumed with a changed number
+    for at in [good.len() - 40, good.len() / 3, 40] {
+        let mut flipped = good.clone();
+        flipped[at] ^= 0x10;
+        std::fs::write(&ck, &flipped).expect("write");
+        let o = csph(&["resume", s(&a)]);
+        assert_eq!(o.status.code(), Some(1), "byte {at}: {}", stderr(&o));
+        assert!(stderr(&o).contains("checkpoint.bin"), "byte {at}: {}", stderr(&o));
+    }
     // the good one still resumes
     std::fs::write(&ck, &good).expect("write");
     let o = csph(&["resume", s(&a)]);

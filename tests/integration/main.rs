@@ -15,6 +15,7 @@ mod common;
 
 mod batch_jobs;
 mod cli_errors;
+mod cluster_runs;
 mod physics_shocks;
 mod physics_validation;
 mod runtime_checkpoint;

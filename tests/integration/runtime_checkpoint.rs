@@ -123,7 +123,12 @@ fn resumes_exactly(loaded: &LoadedScene, name: &str, late_rebuild: LateRebuild) 
         late_rebuild,
         ..Default::default()
     };
-    let whole = run_parallel_loaded(loaded, &opts(None, cfg.clone())).expect("uninterrupted run");
+    // the uninterrupted run takes no checkpoint at all: checkpointing must not change a number
+    let plain = DecompositionConfig {
+        checkpoint_every: 0,
+        ..cfg.clone()
+    };
+    let whole = run_parallel_loaded(loaded, &opts(None, plain)).expect("uninterrupted run");
     let steps = whole.outcome.summary.steps;
     let late = whole
         .outcome
@@ -142,7 +147,17 @@ fn resumes_exactly(loaded: &LoadedScene, name: &str, late_rebuild: LateRebuild) 
     );
     // a second, identical run leaves its last checkpoint (step 7k < steps) in its folder ...
     let dir = scratch(name);
-    run_parallel_loaded(loaded, &opts(Some(dir.clone()), cfg)).expect("run with checkpoints");
+    let checkpointing = run_parallel_loaded(loaded, &opts(Some(dir.clone()), cfg)).expect("run with checkpoints");
+    // taking checkpoints changed no number (they force no rebuild)
+    assert_eq!(
+        checkpointing.outcome.snapshot.x, whole.outcome.snapshot.x,
+        "checkpointing changed the positions"
+    );
+    assert_eq!(
+        checkpointing.outcome.snapshot.scalar("e"),
+        whole.outcome.snapshot.scalar("e"),
+        "checkpointing changed the energies"
+    );
     assert!(dir.join("checkpoint.bin").exists());
     assert!(
         !dir.join("checkpoint.bin.tmp").exists(),
@@ -152,7 +167,8 @@ fn resumes_exactly(loaded: &LoadedScene, name: &str, late_rebuild: LateRebuild) 
     let again = resume(&dir, Some(1), true).expect("resume");
     assert_eq!(again.outcome.summary.steps, steps);
     let (a, b) = (&whole.outcome.snapshot, &again.outcome.snapshot);
-    // bitwise: checkpoint steps are rebuild steps in both runs, so every sum has the same order
+    // bitwise: a checkpoint carries the cells' lists, so it forces no rebuild, and the resumed
+    // cells start from the lists the uninterrupted run has
     assert_eq!(a.x, b.x, "positions differ after resume");
     assert_eq!(a.v, b.v, "velocities differ after resume");
     for name in ["rho", "e", "p"] {

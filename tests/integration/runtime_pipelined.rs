@@ -167,7 +167,8 @@ fn balancing_on_pair_counts_is_reproducible_bit_for_bit() {
                         !(h.starts_with("H_")
                             || matches!(
                                 **h,
-                                "emulated_share"
+                                "compute_share"
+                                    | "balance_bound"
                                     | "rank_imbalance"
                                     | "hidden_fraction"
                                     | "exposed_wait_s"

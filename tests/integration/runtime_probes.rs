@@ -107,14 +107,14 @@ fn probes_of_a_decomposed_run_match_the_single_cell_driver() {
 #[test]
 fn a_resumed_run_continues_the_probe_histories() {
     let loaded = spall();
-    // checkpoint steps are rebuild steps: the uninterrupted run checkpoints too (so both
-    // runs sum in the same order), the second is cut at its last checkpoint and resumed
+    // the uninterrupted run takes no checkpoint; the second is cut at its last checkpoint
+    // and resumed
     let cfg = DecompositionConfig {
         checkpoint_every: 40,
         ..flow(3)
     };
     let whole = scratch("whole");
-    run_parallel_loaded(&loaded, &parallel(&whole, cfg.clone())).expect("uninterrupted run");
+    run_parallel_loaded(&loaded, &parallel(&whole, flow(3))).expect("uninterrupted run");
     let dir = scratch("resumed");
     run_parallel_loaded(&loaded, &parallel(&dir, cfg)).expect("run with checkpoints");
     // drop the records the first run wrote: the resumed run must rebuild them all
@@ -125,7 +125,7 @@ fn a_resumed_run_continues_the_probe_histories() {
     for name in ["fs", "mid"] {
         let a = std::fs::read_to_string(whole.join(format!("probe_{name}.csv"))).expect("whole");
         let b = std::fs::read_to_string(dir.join(format!("probe_{name}.csv"))).expect("resumed");
-        // bitwise, as the resumed state is (checkpoint steps are rebuild steps)
+        // bitwise, as the resumed state is (a checkpoint forces no rebuild)
         assert_eq!(a, b, "{name}: the resumed history differs");
     }
     let _ = std::fs::remove_dir_all(&whole);

@@ -2,7 +2,8 @@
 //! makes cell CELL fail at step STEP as a physics error would; `die:CELL:STEP` ends the
 //! whole process there at once (a rank that dies); `stale:CELL:STEP` makes cell CELL report
 //! its pair list stale after the drift of step STEP (pipelined time step), so that the step
-//! is redone. Unset or malformed: no fault.
+//! is redone; `stall:CELL:STEP` stops the whole process there (SIGSTOP: a rank that hangs
+//! without dying, for the MPI watchdog). Unset or malformed: no fault.
 
 use super::Cell;
 use crate::error::{FailureKind, StepFailure};
@@ -12,6 +13,7 @@ use crate::transport::Transport;
 struct Fault {
     die: bool,
     stale: bool,
+    stall: bool,
     cell: usize,
     step: u64,
 }
@@ -22,15 +24,22 @@ fn injected_fault() -> Option<&'static Fault> {
         .get_or_init(|| {
             let v = std::env::var("CSPH_INJECT_FAULT").ok()?;
             let mut it = v.split(':');
-            let (die, stale) = match it.next()? {
-                "fail" => (false, false),
-                "die" => (true, false),
-                "stale" => (false, true),
+            let (die, stale, stall) = match it.next()? {
+                "fail" => (false, false, false),
+                "die" => (true, false, false),
+                "stale" => (false, true, false),
+                "stall" => (false, false, true),
                 _ => return None,
             };
             let cell = it.next()?.parse().ok()?;
             let step = it.next()?.parse().ok()?;
-            Some(Fault { die, stale, cell, step })
+            Some(Fault {
+                die,
+                stale,
+                stall,
+                cell,
+                step,
+            })
         })
         .as_ref()
 }
@@ -55,6 +64,12 @@ where
             if f.die {
                 eprintln!("cell {}: injected fault: the process dies at step {step}", self.id);
                 std::process::exit(9);
+            }
+            if f.stall {
+                eprintln!("cell {}: injected fault: the process stops at step {step}", self.id);
+                // SAFETY: raise only sends a signal to this process
+                unsafe { libc::raise(libc::SIGSTOP) };
+                return Ok(());
             }
             return Err(StepFailure::new(step, self.id, FailureKind::Injected));
         }

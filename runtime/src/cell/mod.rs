@@ -75,7 +75,7 @@ use crate::config::ExchangeStrategy;
 use crate::emulate::ActorClock;
 use crate::error::{FailureKind, StepFailure};
 use crate::geometry::Link;
-use crate::message::{Adoption, Frame, FramePurpose, Message, ParticleBatch, StepCommand, TraceEvent};
+use crate::message::{Adoption, CellLists, Frame, FramePurpose, Message, ParticleBatch, StepCommand, TraceEvent};
 use crate::probe::ProbeSpec;
 use crate::report::OverlapBooks;
 use crate::transport::{Envelope, Transport};
@@ -282,6 +282,47 @@ where
         cell
     }
 
+    /// What the cell carries to its next step besides its particles.
+    fn lists(&self) -> CellLists<D> {
+        CellLists {
+            build: self.stepper.build_state(),
+            links: self.links.clone(),
+            send_idx: self.send_idx.clone(),
+            halos: self.halos.clone(),
+            halo_pairs: self.halo_pairs.clone(),
+            full_due: self.full_due,
+            h_short: self.h_short,
+        }
+    }
+
+    /// Continues from `lists` (a checkpoint's, taken with the particles this cell holds):
+    /// its own pair list is made again from the build's reference state, its halos and their
+    /// pairs are the stored ones, so the next step needs no rebuild.
+    pub fn restore_lists(&mut self, lists: CellLists<D>) -> Result<(), PhysicsError> {
+        // the counters start afresh, as on any resume (the run's totals carry the work, the
+        // failures and the floored steps so far)
+        let (stats, failures) = (*self.stepper.stats(), self.stepper.failures());
+        self.stepper.restore(&self.p, &lists.build)?;
+        let built = *self.stepper.stats();
+        *self.stepper.stats_mut() = csph_physics::stepper::StepperStats {
+            pairs: built.pairs,
+            halo_pairs: built.halo_pairs,
+            ..stats
+        };
+        self.stepper.set_failures(failures);
+        self.links = lists.links;
+        self.send_idx = lists.send_idx;
+        self.halos = lists.halos;
+        self.halo_pairs = lists.halo_pairs;
+        self.full_due = lists.full_due;
+        self.h_short = lists.h_short;
+        if let Some(c) = &self.clock {
+            let halo: usize = self.halos.iter().map(|h| h.len()).sum();
+            c.clocks().note_halo(self.id, self.p.len(), halo);
+        }
+        Ok(())
+    }
+
     /// A failure of this cell at its current step.
     fn fail(&self, kind: FailureKind) -> StepFailure {
         StepFailure::new(self.step, self.id, kind)
@@ -372,7 +413,8 @@ where
         }
     }
 
-    /// The cell's particles to the writer, for a snapshot, a checkpoint or the final state.
+    /// The cell's particles to the writer, for a snapshot, a checkpoint (with its lists) or
+    /// the final state.
     fn send_frame(&mut self, purpose: FramePurpose) -> Result<(), StepFailure> {
         let t = self.stamp();
         let frame = Frame {
@@ -381,6 +423,7 @@ where
             step: self.step.saturating_sub(1),
             particles: ParticleBatch::of(&self.p),
             rebuilds: self.stepper.stats().rebuilds,
+            lists: (purpose == FramePurpose::Checkpoint).then(|| Box::new(self.lists())),
         };
         self.send(self.writer, Message::Frame(Box::new(frame)))?;
         self.book("frame to writer", Cat::Exchange, t);

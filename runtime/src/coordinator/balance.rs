@@ -64,7 +64,26 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         let ranks = self.transport.ranks();
         let s = &mut self.state;
         let (cmax, csum) = compute_max_sum(&s.compute_acc);
+        let from = s.window_start;
         s.window_start = s.step;
+        // the window's step seconds (virtual on emulated ranks) and the cores they count on
+        let (mut steps, mut seconds) = (0u64, 0.0);
+        for st in s.step_stats.iter().rev().take_while(|st| st.step > from) {
+            if st.step <= s.step {
+                steps += 1;
+                seconds += st.wall_s;
+            }
+        }
+        let cores = if self.clock.is_some() {
+            ranks
+        } else {
+            ranks * self.config.threads.max(1)
+        };
+        let compute_share = if seconds > 0.0 {
+            csum / (cores as f64 * seconds)
+        } else {
+            0.0
+        };
         let load = window_loads(
             self.config.balance_load,
             self.config.balance_weights,
@@ -89,7 +108,9 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             work: s.work_acc.clone(),
             overlap: s.overlap_acc.clone(),
             imbalance: if mean > 0.0 { max / mean } else { 1.0 },
-            emulated_share: if cmax > 0.0 { csum / (n as f64 * cmax) } else { 1.0 },
+            compute_share,
+            balance_bound: if cmax > 0.0 { csum / (n as f64 * cmax) } else { 1.0 },
+            steps,
         });
         Window {
             load,

@@ -84,8 +84,6 @@ pub(crate) struct Coordinator<const D: usize, T: Transport<D>> {
     pub stop: Option<StopRule>,
     /// Recent step walls (the budget's margin).
     pace: StepPace,
-    /// Steps a signal has waited for a rebuild step.
-    stop_waited: u64,
     /// Why the run is stopping early.
     interrupted: Option<Interrupt>,
     /// When this job's part of the run started, and the wall seconds of the parts before.
@@ -139,7 +137,6 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             pipelined: false,
             stop: None,
             pace: StepPace::default(),
-            stop_waited: 0,
             interrupted: None,
             started: (Instant::now(), state_wall),
             barriers: std::collections::HashMap::new(),
@@ -375,6 +372,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     fn send_checkpoint_meta(&mut self, cmd: &StepCommand<D>) -> Result<(), CoordinatorError> {
         let mut st = self.state.clone();
         st.wall_s = self.started.1 + self.started.0.elapsed().as_secs_f64();
+        st.emulation = self.clock.as_ref().map(|c| c.clocks().report());
         let mut next = cmd.clone();
         next.checkpoint = false;
         next.stop = false;

@@ -1,6 +1,7 @@
 //! Re-placement of cells on ranks: decided at the close of a balancing window when moving
 //! cells between ranks cuts the most loaded rank's load by the configured fraction, taken at
-//! the next rebuild (which it forces at once), and applied as the rebuild's command leaves.
+//! the next rebuild (one that happens anyway: forcing one would change the numbers), and
+//! applied as the rebuild's command leaves.
 
 use super::Coordinator;
 use crate::config::ReplaceWeight;
@@ -14,14 +15,14 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// over the window (or their particles, from `reports`), placed on the generators they
     /// will have. A placement that cuts the most loaded rank's weight by at least the
     /// threshold is kept for the next rebuild (and counted in the window's row of
-    /// `load.csv`); returns whether there is one (it forces a rebuild at once).
-    pub(super) fn replace_cells(&mut self, rank_compute_max: f64, reports: &[StepReport<D>]) -> bool {
+    /// `load.csv`).
+    pub(super) fn replace_cells(&mut self, rank_compute_max: f64, reports: &[StepReport<D>]) {
         let ranks = self.transport.ranks();
         let Some(threshold) = self.config.replace else {
-            return false;
+            return;
         };
         if !(ranks > 1 && rank_compute_max > 0.0 && reports.len() == self.n) {
-            return false;
+            return;
         }
         let s = &mut self.state;
         // the cells' compute over the window (or their particles), on the generators they
@@ -40,7 +41,7 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             .fold(0.0, f64::max);
         let better = new != self.rank_of && new_max <= (1.0 - threshold) * old_max;
         if !better {
-            return false;
+            return;
         }
         let moved = new.iter().zip(&self.rank_of).filter(|(a, b)| a != b).count();
         if let Some(row) = s.load_rows.last_mut() {
@@ -48,7 +49,6 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
         }
         tracing::debug!(step = s.step, moved, old_max, new_max, "re-placing cells on ranks");
         self.pending_placement = Some(new);
-        true
     }
 
     /// The pending re-placement, for a rebuild's command (ranks as sent to the cells).

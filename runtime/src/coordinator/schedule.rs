@@ -1,6 +1,6 @@
 //! The schedule: the step size from the cells' candidates, snapshots, checkpoints and the
-//! end, the rebuild decisions (the skin's votes, the forced rebuilds of checkpoints and
-//! re-placements, the rebuilds that apply a generator move) and the pipelined time step
+//! end, the rebuild decisions (the skin's votes, the rebuilds that apply a generator move;
+//! checkpoints and re-placements force none) and the pipelined time step
 //! with its late rebuilds and redone steps.
 //!
 //! [`Coordinator::decide`] reads as the list of these policies, with the balancing window
@@ -108,21 +108,21 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
             cmd.stop = true;
             return Ok(cmd);
         }
-        // a rebuild this step: a re-placement's or a checkpoint's (`forced`); at the latest
-        // at this step's end: a generator move's (`moved`)
-        let mut forced = false;
+        // a rebuild at the latest at this step's end: a generator move's (`moved`). A
+        // re-placement waits for the next rebuild that happens anyway, and a checkpoint
+        // carries the cells' lists: neither where a cell runs nor whether the run
+        // checkpoints changes when the lists are rebuilt (and so a number)
         if self.window_closes() {
             let window = self.close_window();
             self.move_generators(&window.load, reports);
-            forced |= self.replace_cells(window.rank_compute_max, reports);
+            self.replace_cells(window.rank_compute_max, reports);
             self.reset_window();
         }
         let moved = self.generator_move_due();
-        let interrupt = self.interrupt_due(any_rebuild);
+        let interrupt = self.interrupt_due();
         cmd.checkpoint = self.checkpoint_due() || interrupt.is_some();
-        forced |= cmd.checkpoint;
         cmd.dt = self.step_size(dt_cand, limiter)?;
-        self.schedule_rebuild(&mut cmd, any_rebuild, any_late, forced, moved);
+        self.schedule_rebuild(&mut cmd, any_rebuild, any_late, moved);
         if let Some(why) = interrupt {
             // the checkpoint before this step, then the end: the resumed run takes this step
             tracing::info!(
@@ -160,14 +160,13 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     }
 
     /// Why the run stops with a checkpoint before the next step, if it does ([`StopRule`]):
-    /// where the skin asks for a rebuild anyway (`any_rebuild`) the checkpoint's forced
-    /// rebuild changes nothing, so a signal waits a few steps for one.
+    /// at the first step boundary after a signal or at the budget's margin (a checkpoint
+    /// carries the cells' lists, so it needs no rebuild and changes no number).
     ///
     /// [`StopRule`]: crate::stop::StopRule
-    fn interrupt_due(&mut self, any_rebuild: bool) -> Option<crate::stop::Interrupt> {
+    fn interrupt_due(&mut self) -> Option<crate::stop::Interrupt> {
         let rule = self.stop.as_ref()?;
-        let why = rule.check_at_rebuild(&self.pace, any_rebuild, &mut self.stop_waited);
-        why.filter(|_| self.state.step > 0)
+        rule.check(&self.pace).filter(|_| self.state.step > 0)
     }
 
     /// Whether a checkpoint is due before the next step (every `checkpoint_every` steps).
@@ -209,18 +208,11 @@ impl<const D: usize, T: Transport<D>> Coordinator<D, T> {
     /// end where the scene allows (late rebuild; never in the last step: nothing would use
     /// its list), else now. A rebuilding command carries the generators (a pending move
     /// applied), the band hint, the reference velocity and, at once, a pending re-placement.
-    fn schedule_rebuild(
-        &mut self,
-        cmd: &mut StepCommand<D>,
-        any_rebuild: bool,
-        any_late: bool,
-        forced: bool,
-        moved: bool,
-    ) {
+    fn schedule_rebuild(&mut self, cmd: &mut StepCommand<D>, any_rebuild: bool, any_late: bool, moved: bool) {
         let late = self.late_rebuild();
         let late_ok = late != LateRebuild::Off;
         let any_late = any_late && late == LateRebuild::All;
-        cmd.rebuild = any_rebuild || forced || (moved && !late_ok);
+        cmd.rebuild = any_rebuild || (moved && !late_ok);
         let last = timeline::finished(self.state.t + cmd.dt, self.t_end);
         cmd.late = !cmd.rebuild && late_ok && !last && (any_late || moved);
         if !(cmd.rebuild || cmd.late) {
