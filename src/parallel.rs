@@ -528,9 +528,27 @@ pub fn emulation_summary(em: &EmulationReport) -> serde_json::Value {
             sel.iter().sum::<f64>() / sel.len() as f64
         }
     };
+    // the coordinator's own CPU per step: plain and rebuild steps apart (median, max)
+    let coord = |rebuild: bool| {
+        let mut v: Vec<f64> = em
+            .steps
+            .iter()
+            .filter(|s| s.step > 0 && s.rebuild == rebuild)
+            .map(|s| s.coordinator_s)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        let median = v.get(v.len() / 2).copied().unwrap_or(0.0);
+        (median, v.last().copied().unwrap_or(0.0))
+    };
+    let (co_plain, co_plain_max) = coord(false);
+    let (co_rebuild, co_rebuild_max) = coord(true);
     serde_json::json!({
         "ranks": em.ranks,
         "cells": em.cells,
+        "coordinator_s_plain_median": co_plain,
+        "coordinator_s_plain_max": co_plain_max,
+        "coordinator_s_rebuild_median": co_rebuild,
+        "coordinator_s_rebuild_max": co_rebuild_max,
         "network": em.network,
         "steps": n,
         "time_per_step_s": em.time_per_step(0),

@@ -246,6 +246,11 @@ pub struct EmulatedStep {
     pub rebuild: bool,
     /// Per rank.
     pub ranks: Vec<RankStep>,
+    /// CPU seconds of the coordinator's own work since the last step's record (deciding the
+    /// step, drawing a rebuild's links, gathering the reports; its messages' encoding is
+    /// charged apart, as exchange).
+    #[serde(default)]
+    pub coordinator_s: f64,
 }
 
 /// What an emulated run reports.
@@ -466,6 +471,11 @@ pub struct Clocks {
     cpu_excluded: Vec<AtomicF64>,
     /// Per endpoint: seconds waited for the core by work charged from the transport.
     core_wait: Vec<AtomicF64>,
+    /// Per endpoint: the CPU seconds its actor's own work was charged so far (the
+    /// coordinator's is reported per step).
+    cpu_used: Vec<AtomicF64>,
+    /// The coordinator's `cpu_used` at the last recorded step.
+    coordinator_mark: AtomicF64,
 }
 
 impl Clocks {
@@ -490,6 +500,8 @@ impl Clocks {
             halo_start: Mutex::new(None),
             cpu_excluded: (0..n + 2).map(|_| AtomicF64::default()).collect(),
             core_wait: (0..n + 2).map(|_| AtomicF64::default()).collect(),
+            cpu_used: (0..n + 2).map(|_| AtomicF64::default()).collect(),
+            coordinator_mark: AtomicF64::default(),
             report: Mutex::new(EmulationReport {
                 ranks,
                 cells: n,
@@ -728,12 +740,16 @@ impl Clocks {
         {
             *h = Some(frac);
         }
+        let co = self.cpu_used.get(self.n_cells).map_or(0.0, AtomicF64::get);
+        let coordinator_s = co - self.coordinator_mark.get();
+        self.coordinator_mark.set(co);
         if let Ok(mut rep) = self.report.lock() {
             rep.steps.push(EmulatedStep {
                 step,
                 time_s,
                 rebuild,
                 ranks,
+                coordinator_s,
             });
             rep.halo_fraction_end = frac;
         }
@@ -831,6 +847,9 @@ impl ActorClock {
             .unwrap_or(0.0);
         let d = (now - self.cpu_mark - excluded).max(0.0);
         self.cpu_mark = now;
+        if let Some(u) = self.clocks.cpu_used.get(self.ep) {
+            u.add(d);
+        }
         self.core_wait += self.clocks.run_on_core(self.ep, d);
     }
 

@@ -146,6 +146,13 @@ fn a_resumed_emulated_run_keeps_its_emulation_and_its_records() {
         v["steps"].as_u64().expect("steps")
     };
     assert_eq!(steps(&json), steps(&whole_json));
+    // the coordinator's own work is booked per step, plain and rebuild steps apart
+    let v: serde_json::Value = serde_json::from_str(&whole_json).expect("json");
+    let (plain, rebuild) = (
+        v["coordinator_s_plain_median"].as_f64().expect("plain"),
+        v["coordinator_s_rebuild_median"].as_f64().expect("rebuild"),
+    );
+    assert!(rebuild > 0.0 && plain > 0.0, "coordinator s: plain {plain}, rebuild {rebuild}");
 }
 
 /// Runs an `examples/slurm` script under a fake Slurm (`srun`, `squeue`, `scontrol` and
