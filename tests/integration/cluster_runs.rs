@@ -152,7 +152,10 @@ fn a_resumed_emulated_run_keeps_its_emulation_and_its_records() {
         v["coordinator_s_plain_median"].as_f64().expect("plain"),
         v["coordinator_s_rebuild_median"].as_f64().expect("rebuild"),
     );
-    assert!(rebuild > 0.0 && plain > 0.0, "coordinator s: plain {plain}, rebuild {rebuild}");
+    assert!(
+        rebuild > 0.0 && plain > 0.0,
+        "coordinator s: plain {plain}, rebuild {rebuild}"
+    );
 }
 
 /// Runs an `examples/slurm` script under a fake Slurm (`srun`, `squeue`, `scontrol` and
