@@ -314,41 +314,17 @@ impl<const D: usize> CheckpointFile<D> {
 
     /// The particles of cell `c` (its block alone is read).
     pub fn cell(&self, c: usize) -> Result<ParticleBatch<D>, CheckpointError> {
-        let (Some(&at), Some(index)) = (self.offsets.get(c), self.meta.blocks.get(c)) else {
-            return Err(CheckpointError::Decode {
-                path: self.path.clone(),
-                dim: D,
-                why: format!("there is no cell {c} in it"),
-            });
-        };
-        let read = |io| CheckpointError::Read {
-            path: self.path.clone(),
-            io,
-        };
-        let mut f = std::fs::File::open(&self.path).map_err(read)?;
-        f.seek(SeekFrom::Start(at)).map_err(read)?;
-        let mut bytes = vec![0u8; index.bytes as usize];
-        f.read_exact(&mut bytes).map_err(read)?;
-        let fail = |why: String| CheckpointError::Decode {
-            path: self.path.clone(),
-            dim: D,
-            why: format!("cell {c}: {why}"),
-        };
-        if crc32fast::hash(&bytes) != index.crc {
-            return Err(fail(
-                "the file is corrupt: the block fails its checksum (a bit changed on disk or in a copy); \
-                 resume from an intact copy or run again"
-                    .into(),
+        let (at, index) = self.block(c)?;
+        let b: ParticleBatch<D> = self.decode_at(at, index.bytes, index.crc, &format!("cell {c}"), "block")?;
+        if b.len() as u64 != index.particles {
+            return Err(self.corrupt(
+                &format!("cell {c}"),
+                format!(
+                    "the file is corrupt ({} particles where its index says {})",
+                    b.len(),
+                    index.particles
+                ),
             ));
-        }
-        let (b, used): (ParticleBatch<D>, usize) = bincode::serde::decode_from_slice(&bytes, config())
-            .map_err(|e| fail(decode_error_words(&e, bytes.len() as u64)))?;
-        if used != bytes.len() || b.len() as u64 != index.particles {
-            return Err(fail(format!(
-                "the file is corrupt ({} particles where its index says {})",
-                b.len(),
-                index.particles
-            )));
         }
         Ok(b)
     }
@@ -356,44 +332,68 @@ impl<const D: usize> CheckpointFile<D> {
     /// The lists of cell `c` (`None` when the checkpoint holds none for it), read after its
     /// particles.
     pub fn cell_lists(&self, c: usize) -> Result<Option<CellLists<D>>, CheckpointError> {
-        let (Some(&at), Some(index)) = (self.offsets.get(c), self.meta.blocks.get(c)) else {
-            return Err(CheckpointError::Decode {
-                path: self.path.clone(),
-                dim: D,
-                why: format!("there is no cell {c} in it"),
-            });
-        };
+        let (at, index) = self.block(c)?;
         if index.list_bytes == 0 {
             return Ok(None);
         }
+        let what = format!("cell {c}'s lists");
+        let l = self.decode_at(at + index.bytes, index.list_bytes, index.list_crc, &what, "lists")?;
+        Ok(Some(l))
+    }
+
+    /// Where cell `c`'s block starts, and its index entry.
+    fn block(&self, c: usize) -> Result<(u64, &BlockIndex<D>), CheckpointError> {
+        match (self.offsets.get(c), self.meta.blocks.get(c)) {
+            (Some(&at), Some(index)) => Ok((at, index)),
+            _ => Err(self.corrupt("", format!("there is no cell {c} in it"))),
+        }
+    }
+
+    /// A decoding error of the part `what` (empty: the file).
+    fn corrupt(&self, what: &str, why: String) -> CheckpointError {
+        CheckpointError::Decode {
+            path: self.path.clone(),
+            dim: D,
+            why: if what.is_empty() { why } else { format!("{what}: {why}") },
+        }
+    }
+
+    /// Reads `len` bytes at `at`, checks them against `crc` and decodes them whole as a `T`
+    /// (the part `what`, a `noun` in the checksum's error).
+    fn decode_at<T: serde::de::DeserializeOwned>(
+        &self,
+        at: u64,
+        len: u64,
+        crc: u32,
+        what: &str,
+        noun: &str,
+    ) -> Result<T, CheckpointError> {
         let read = |io| CheckpointError::Read {
             path: self.path.clone(),
             io,
         };
         let mut f = std::fs::File::open(&self.path).map_err(read)?;
-        f.seek(SeekFrom::Start(at + index.bytes)).map_err(read)?;
-        let mut bytes = vec![0u8; index.list_bytes as usize];
+        f.seek(SeekFrom::Start(at)).map_err(read)?;
+        let mut bytes = vec![0u8; len as usize];
         f.read_exact(&mut bytes).map_err(read)?;
-        let fail = |why: String| CheckpointError::Decode {
-            path: self.path.clone(),
-            dim: D,
-            why: format!("cell {c}'s lists: {why}"),
-        };
-        if crc32fast::hash(&bytes) != index.list_crc {
-            return Err(fail(
-                "the file is corrupt: they fail their checksum (a bit changed on disk or in a copy); resume \
-                 from an intact copy or run again"
-                    .into(),
+        if crc32fast::hash(&bytes) != crc {
+            return Err(self.corrupt(
+                what,
+                format!(
+                    "the file is corrupt: the {noun} fails its checksum (a bit changed on disk or in a \
+                     copy); resume from an intact copy or run again"
+                ),
             ));
         }
-        let (l, used): (CellLists<D>, usize) = bincode::serde::decode_from_slice(&bytes, config())
-            .map_err(|e| fail(decode_error_words(&e, bytes.len() as u64)))?;
+        let (v, used): (T, usize) = bincode::serde::decode_from_slice(&bytes, config())
+            .map_err(|e| self.corrupt(what, decode_error_words(&e, len)))?;
         if used != bytes.len() {
-            return Err(fail(
-                "the file is corrupt (the lists are shorter than their index says)".into(),
+            return Err(self.corrupt(
+                what,
+                format!("the file is corrupt (its {noun} is shorter than its index says)"),
             ));
         }
-        Ok(Some(l))
+        Ok(v)
     }
 
     /// The whole checkpoint in memory.

@@ -9,11 +9,18 @@ use super::Cell;
 use crate::error::{FailureKind, StepFailure};
 use crate::transport::Transport;
 
+/// What an injected fault does.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Fail,
+    Die,
+    Stale,
+    Stall,
+}
+
 /// The fault `CSPH_INJECT_FAULT` asks for.
 struct Fault {
-    die: bool,
-    stale: bool,
-    stall: bool,
+    kind: Kind,
     cell: usize,
     step: u64,
 }
@@ -24,29 +31,23 @@ fn injected_fault() -> Option<&'static Fault> {
         .get_or_init(|| {
             let v = std::env::var("CSPH_INJECT_FAULT").ok()?;
             let mut it = v.split(':');
-            let (die, stale, stall) = match it.next()? {
-                "fail" => (false, false, false),
-                "die" => (true, false, false),
-                "stale" => (false, true, false),
-                "stall" => (false, false, true),
+            let kind = match it.next()? {
+                "fail" => Kind::Fail,
+                "die" => Kind::Die,
+                "stale" => Kind::Stale,
+                "stall" => Kind::Stall,
                 _ => return None,
             };
             let cell = it.next()?.parse().ok()?;
             let step = it.next()?.parse().ok()?;
-            Some(Fault {
-                die,
-                stale,
-                stall,
-                cell,
-                step,
-            })
+            Some(Fault { kind, cell, step })
         })
         .as_ref()
 }
 
 /// True when cell `cell` is to report its pair list stale at step `step`.
 pub(super) fn injected_stale(cell: usize, step: u64) -> bool {
-    injected_fault().is_some_and(|f| f.stale && f.cell == cell && f.step == step)
+    injected_fault().is_some_and(|f| f.kind == Kind::Stale && f.cell == cell && f.step == step)
 }
 
 impl<const D: usize, T> Cell<D, T>
@@ -56,23 +57,22 @@ where
     /// The injected failure of this cell at step `step`, if one is due: an error, or the end
     /// of the process.
     pub(super) fn inject_fault(&self, step: u64) -> Result<(), StepFailure> {
-        if let Some(f) = injected_fault()
-            && !f.stale
-            && f.cell == self.id
-            && f.step == step
-        {
-            if f.die {
+        let Some(f) = injected_fault().filter(|f| f.cell == self.id && f.step == step) else {
+            return Ok(());
+        };
+        match f.kind {
+            Kind::Fail => Err(StepFailure::new(step, self.id, FailureKind::Injected)),
+            Kind::Die => {
                 eprintln!("cell {}: injected fault: the process dies at step {step}", self.id);
                 std::process::exit(9);
             }
-            if f.stall {
+            Kind::Stall => {
                 eprintln!("cell {}: injected fault: the process stops at step {step}", self.id);
                 // SAFETY: raise only sends a signal to this process
                 unsafe { libc::raise(libc::SIGSTOP) };
-                return Ok(());
+                Ok(())
             }
-            return Err(StepFailure::new(step, self.id, FailureKind::Injected));
+            Kind::Stale => Ok(()),
         }
-        Ok(())
     }
 }
