@@ -29,6 +29,8 @@ pub enum SchemeChoice {
         limiter: Limiter,
         /// Kernel-gradient correction.
         correction: bool,
+        /// Pair conduction coefficient (0: off).
+        conduction: f64,
     },
 }
 
@@ -101,23 +103,40 @@ fn with_kernel<const D: usize, K: Kernel, V: ModelVisitor<D>>(
             order,
             limiter,
             correction,
+            conduction,
         } => match (riemann, order, correction) {
-            (RiemannChoice::Acoustic, 1, true) => {
-                visitor.visit(kernel, Csph::<Acoustic, 1, true>::new(Acoustic, limiter))
-            }
-            (RiemannChoice::Acoustic, 2, true) => {
-                visitor.visit(kernel, Csph::<Acoustic, 2, true>::new(Acoustic, limiter))
-            }
-            (RiemannChoice::Hllc, 1, true) => visitor.visit(kernel, Csph::<Hllc, 1, true>::new(Hllc, limiter)),
-            (RiemannChoice::Hllc, 2, true) => visitor.visit(kernel, Csph::<Hllc, 2, true>::new(Hllc, limiter)),
-            (RiemannChoice::Acoustic, 1, false) => {
-                visitor.visit(kernel, Csph::<Acoustic, 1, false>::new(Acoustic, limiter))
-            }
-            (RiemannChoice::Acoustic, 2, false) => {
-                visitor.visit(kernel, Csph::<Acoustic, 2, false>::new(Acoustic, limiter))
-            }
-            (RiemannChoice::Hllc, 1, false) => visitor.visit(kernel, Csph::<Hllc, 1, false>::new(Hllc, limiter)),
-            (RiemannChoice::Hllc, 2, false) => visitor.visit(kernel, Csph::<Hllc, 2, false>::new(Hllc, limiter)),
+            (RiemannChoice::Acoustic, 1, true) => visitor.visit(
+                kernel,
+                Csph::<Acoustic, 1, true>::new(Acoustic, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Acoustic, 2, true) => visitor.visit(
+                kernel,
+                Csph::<Acoustic, 2, true>::new(Acoustic, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Hllc, 1, true) => visitor.visit(
+                kernel,
+                Csph::<Hllc, 1, true>::new(Hllc, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Hllc, 2, true) => visitor.visit(
+                kernel,
+                Csph::<Hllc, 2, true>::new(Hllc, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Acoustic, 1, false) => visitor.visit(
+                kernel,
+                Csph::<Acoustic, 1, false>::new(Acoustic, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Acoustic, 2, false) => visitor.visit(
+                kernel,
+                Csph::<Acoustic, 2, false>::new(Acoustic, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Hllc, 1, false) => visitor.visit(
+                kernel,
+                Csph::<Hllc, 1, false>::new(Hllc, limiter).with_conduction(conduction),
+            ),
+            (RiemannChoice::Hllc, 2, false) => visitor.visit(
+                kernel,
+                Csph::<Hllc, 2, false>::new(Hllc, limiter).with_conduction(conduction),
+            ),
             _ => return None,
         },
     })

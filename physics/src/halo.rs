@@ -37,6 +37,9 @@ pub struct Halo<const D: usize> {
     /// Sound speed.
     #[serde(with = "crate::columns")]
     pub c: Vec<f64>,
+    /// Specific internal energy (the pair conduction of CSPH).
+    #[serde(with = "crate::columns")]
+    pub e: Vec<f64>,
     /// Smoothing length.
     #[serde(with = "crate::columns")]
     pub h: Vec<f64>,
@@ -92,6 +95,7 @@ impl<const D: usize> Halo<D> {
         self.rho.clear();
         self.p.clear();
         self.c.clear();
+        self.e.clear();
         self.h.clear();
         self.grad_rho.clear();
         self.grad_p.clear();
@@ -114,6 +118,7 @@ impl<const D: usize> Halo<D> {
         self.rho.push(from.rho[i]);
         self.p.push(from.p[i]);
         self.c.push(from.c[i]);
+        self.e.push(from.e[i]);
         self.h.push(from.h[i]);
         if let Some(g) = from.grad.as_ref() {
             self.grad_rho.push(g.rho[i]);
@@ -142,6 +147,7 @@ impl<const D: usize> Halo<D> {
         self.rho[k] = from.rho[i];
         self.p[k] = from.p[i];
         self.c[k] = from.c[i];
+        self.e[k] = from.e[i];
         self.h[k] = from.h[i];
         if let Some(sf) = from.solid.as_ref() {
             self.s[k] = crate::strength::in_plane_block::<D>(&sf.s[i]);

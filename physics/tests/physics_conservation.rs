@@ -125,6 +125,10 @@ fn every_scheme_conserves_momentum_and_energy() {
             16,
         );
         check::<3, _, _>(CubicSpline, Csph::<Hllc, 1, false>::new(Hllc, lim), periodic, 8);
+        // with the pair conduction (its energy flux is antisymmetric too)
+        let hot = Csph::<Acoustic, 2, true>::new(Acoustic, lim).with_conduction(1.0);
+        check::<2, _, _>(CubicSpline, hot, periodic, 16);
+        check::<3, _, _>(CubicSpline, hot, periodic, 8);
         check::<2, _, _>(CubicSpline, ClassicSph { alpha: 1.0, beta: 2.0 }, periodic, 16);
         check::<3, _, _>(CubicSpline, ClassicSph { alpha: 1.0, beta: 2.0 }, periodic, 8);
     }
@@ -134,7 +138,8 @@ fn every_scheme_conserves_momentum_and_energy() {
 /// one-sidedly against a halo holding a copy of all particles (each pair twice).
 #[test]
 fn symmetric_loop_equals_two_one_sided_evaluations() {
-    let s = Csph::<Hllc, 1, true>::new(Hllc, Limiter::Minmod);
+    // with the pair conduction, which reads the halo's internal energies
+    let s = Csph::<Hllc, 1, true>::new(Hllc, Limiter::Minmod).with_conduction(1.0);
     let mut p = cloud::<2>(12, false, 3);
     let mut st = stepper::<2, _, _>(CubicSpline, s, false);
     st.initialise(&mut p).expect("valid state");

@@ -30,9 +30,10 @@ fn main() {
             st.rho.push(7287.0 + f);
             st.p.push(1e9 + f);
             st.c.push(2600.0 + f);
+            st.e.push(1e5 + f);
             st.h.push(1e-6);
         }
-        let values = 8 * n;
+        let values = 9 * n;
         let (mut enc, mut dec) = (Vec::new(), Vec::new());
         let mut bytes = 0;
         for _ in 0..31 {

@@ -88,8 +88,9 @@ use crate::transport::{EmulatedTransport, LocalReceiver, LocalTransport, Receive
 /// stores the fingerprint of the scene it belongs to, [`Checkpoint::scene`]; 10: any driver
 /// writes one, [`Checkpoint::driver`], with the single-cell stepper's state and the step
 /// history; 12: CRC-32s of a checkpoint's head and blocks, and the emulation so far in the
-/// coordinator state).
-pub const PROTOCOL_VERSION: u32 = 12;
+/// coordinator state; 13: halos carry the specific internal energy, for CSPH's pair
+/// conduction).
+pub const PROTOCOL_VERSION: u32 = 13;
 
 /// A failed parallel run.
 #[derive(Debug, Error)]

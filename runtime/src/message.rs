@@ -243,6 +243,9 @@ pub struct HaloState<const D: usize> {
     /// Sound speed.
     #[serde(with = "csph_physics::columns")]
     pub c: Vec<f64>,
+    /// Specific internal energy.
+    #[serde(with = "csph_physics::columns")]
+    pub e: Vec<f64>,
     /// Smoothing length.
     #[serde(with = "csph_physics::columns")]
     pub h: Vec<f64>,

@@ -108,6 +108,7 @@ pub fn method_choice(scene: &Scene) -> MethodChoice {
             order: m.order,
             limiter: m.limiter,
             correction: m.correction,
+            conduction: m.conduction,
         },
     };
     MethodChoice {

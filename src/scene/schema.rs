@@ -270,6 +270,10 @@ pub struct Method {
     /// Kernel-gradient correction `G_ij = ½(L_i + L_j)∇W` (csph only); default true.
     #[serde(default = "yes")]
     pub correction: bool,
+    /// Pair conduction in compression, coefficient α (csph only; Noh's artificial heat flux
+    /// in pair form, `csph_physics::scheme::Csph::with_conduction`); default 1; >= 0, 0 off.
+    #[serde(default = "default_conduction")]
+    pub conduction: f64,
     /// Smoothing kernel; default cubic spline.
     #[serde(default)]
     pub kernel: KernelKind,
@@ -339,7 +343,7 @@ pub struct Method {
 }
 
 /// Keys of `[method]` used by csph only.
-const CSPH_ONLY: [&str; 4] = ["riemann", "order", "limiter", "correction"];
+const CSPH_ONLY: [&str; 5] = ["riemann", "order", "limiter", "correction", "conduction"];
 /// Keys of `[method]` used by sph only.
 const SPH_ONLY: [&str; 2] = ["av_alpha", "av_beta"];
 
@@ -351,6 +355,11 @@ fn default_av_beta() -> f64 {
 }
 fn default_eta() -> f64 {
     1.2
+}
+fn default_conduction() -> f64 {
+    // BENCHMARKS.md, "Shocked states": the conduction that spreads the entropy a shock
+    // leaves where it forms
+    1.0
 }
 fn default_cfl() -> f64 {
     0.3
@@ -379,6 +388,7 @@ impl Default for Method {
             order: default_order(),
             limiter: Limiter::Minmod,
             correction: true,
+            conduction: default_conduction(),
             kernel: KernelKind::CubicSpline,
             eta: default_eta(),
             cfl: default_cfl(),
@@ -2607,6 +2617,7 @@ impl Scene {
             return Err(c.fail("method.cfl", format!("must be in (0, 1], got {}", m.cfl)));
         }
         c.non_negative("method.skin", m.skin)?;
+        c.non_negative("method.conduction", m.conduction)?;
         let (scheme, other) = match m.scheme {
             SchemeKind::Csph => ("csph", "sph"),
             SchemeKind::Sph => ("sph", "csph"),

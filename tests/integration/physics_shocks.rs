@@ -228,6 +228,39 @@ fn planar_noh_keeps_its_plateau_and_a_mild_centre() {
     );
 }
 
+/// Noh's 2D implosion at 50 across the disc (spacing 0.04): the wall heating at the centre,
+/// the excess energy the shock leaves where it forms (Noh, J. Comput. Phys. 72 (1987) 78).
+/// The exact post-shock state is e = 0.5, ρ = 16. Measured: the four centre particles carry
+/// 1.263 × 0.5 at ρ 12.8 without the pair conduction, 1.072 × 0.5 at ρ 14.75 with it (the
+/// default, α = 1). Bound: 1.15 with the default (the conduction must remove more than
+/// half the excess), and above it without, so the test tells the two apart.
+#[test]
+fn the_pair_conduction_cools_noh_s_centre() {
+    let centre_energy = |alpha: &str| {
+        let o = run(
+            "noh2d.toml",
+            &["lattice.spacing=0.04", &format!("method.conduction={alpha}")],
+        );
+        let col = |name: &str| &o.snapshot.scalars.iter().find(|(n, _)| n == name).expect(name).1;
+        let (energy, x) = (col("e"), &o.snapshot.x);
+        let centre = (0..x.len())
+            .min_by(|&a, &b| {
+                let r2 = |k: usize| x[k].iter().map(|c| c * c).sum::<f64>();
+                r2(a).total_cmp(&r2(b))
+            })
+            .expect("particles");
+        assert!(
+            o.summary.energy_drift.abs() < 1e-11,
+            "drift {:e}",
+            o.summary.energy_drift
+        );
+        energy[centre] / 0.5
+    };
+    let (with, without) = (centre_energy("1"), centre_energy("0"));
+    assert!(with < 1.15, "centre energy {with} x the exact with the conduction");
+    assert!(without > 1.15, "centre energy {without} x the exact without it");
+}
+
 /// [`plateau_error`] over |x| in `(a, b)`.
 fn plateau_error_abs(o: &csph::run::RunOutcome, window: (f64, f64), exact: f64) -> f64 {
     plateau_error_of(o, f64::abs, window, exact)

@@ -76,12 +76,26 @@ fn a_redone_step_leaves_the_single_cell_state() {
     let (single, plain, redone) = (dir.join("single"), dir.join("plain"), dir.join("redone"));
     run("inputs/sedov2d.toml", SEDOV, &single, &[], None);
     run("inputs/sedov2d.toml", SEDOV, &plain, &["--cells", "4"], None);
+    // the injected stale list must fall on a step that keeps its list (a rebuild step has
+    // nothing to redo): the plain run's first such step from step 10 on
+    let steps = std::fs::read_to_string(plain.join("steps.csv")).expect("steps.csv");
+    let head: Vec<&str> = steps.lines().next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect("column");
+    let (step_col, rebuild_col) = (col("step"), col("rebuild"));
+    let kept = steps
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|f| f[step_col].parse::<u64>().expect("step") >= 10 && f[rebuild_col] == "0")
+        .map(|f| f[step_col].to_string())
+        .expect("a step that keeps its list");
+    let fault = format!("stale:2:{kept}");
     run(
         "inputs/sedov2d.toml",
         SEDOV,
         &redone,
         &["--cells", "4"],
-        Some("stale:2:14"),
+        Some(fault.as_str()),
     );
     assert_eq!(summary_u64(&plain, "redos"), 0);
     assert_eq!(summary_u64(&redone, "redos"), 1);

@@ -71,13 +71,40 @@ pub struct Csph<R: PairRiemann, const ORDER: u8, const CORRECTED: bool> {
     pub riemann: R,
     /// Limiter of the second-order reconstruction (unused at first order).
     pub limiter: Limiter,
+    /// Coefficient `α` of the pair conduction in compression (0: off; [`Self::with_conduction`]).
+    pub conduction: f64,
 }
 
 impl<R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Csph<R, ORDER, CORRECTED> {
     /// A scheme with the given solver and limiter.
     pub fn new(riemann: R, limiter: Limiter) -> Self {
         const { assert!(ORDER == 1 || ORDER == 2, "CSPH order must be 1 or 2") };
-        Self { riemann, limiter }
+        Self {
+            riemann,
+            limiter,
+            conduction: 0.0,
+        }
+    }
+
+    /// The scheme with the pair conduction `α` (0: off): each pair of particles of one
+    /// material that approach each other exchanges internal energy at the rate
+    ///
+    /// ```text
+    /// de_i/dt −= m_j α (u_i − u_j)⁺ (e_i − e_j) (G·e) / ρ̄,   de_j/dt += m_i (the same),
+    /// ```
+    ///
+    /// `(u_i − u_j)⁺` the approach speed along the pair, `ρ̄ = (ρ_i + ρ_j)/2`, `(G·e)⁺` the
+    /// pair gradient along the line of centres. It is the artificial heat flux of Noh
+    /// (J. Comput. Phys. 72 (1987) 78), proportional to the velocity jump, in pair form:
+    /// antisymmetric, so total energy stays conserved to round-off, and it acts only where
+    /// matter is compressed, never at a contact at rest, in shear or in an expansion. What it
+    /// is for: the excess entropy a shock leaves where it forms (the wall heating at Noh's
+    /// centre, the first particles of a blast) is spread to the neighbours being compressed
+    /// with it instead of being frozen into a few particles. Interfaces between materials
+    /// conduct nothing (their specific energies belong to different equations of state).
+    pub fn with_conduction(mut self, alpha: f64) -> Self {
+        self.conduction = alpha;
+        self
     }
 
     /// The contact solution `(p*, u*, v_sig)` of the pair along `e` (from i to j), with the
@@ -249,10 +276,18 @@ impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Pai
             let g = grad_w.dot(&e);
             ((ui - u_star) * g, (u_star - uj) * g)
         };
+        // the pair conduction in compression ([`Self::with_conduction`])
+        let q = if self.conduction > 0.0 && i.material == j.material {
+            let g = grad_w.dot(&e).max(0.0);
+            let approach = (ui - uj).max(0.0);
+            self.conduction * approach * g * (i.e - j.e) / (0.5 * (i.rho + j.rho))
+        } else {
+            0.0
+        };
         PairRates {
             acc: grad_w * (-f),
-            de_i: f * wi,
-            de_j: f * wj,
+            de_i: f * wi - q,
+            de_j: f * wj + q,
             drho_i: 2.0 * wi * i.rho * i.rho * inv_rho_ij,
             drho_j: 2.0 * wj * j.rho * j.rho * inv_rho_ij,
             vsig,
@@ -288,10 +323,19 @@ impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Pai
             let g = grad_w.dot(&e);
             ((ui - u_star) * g, (u_star - uj) * g)
         };
+        let q = if self.conduction > 0.0 {
+            let zero = F4::splat(0.0);
+            let g = grad_w.dot(&e).max(zero);
+            let approach = (ui - uj).max(zero);
+            let q = F4::splat(self.conduction) * approach * g * (i.e - j.e) / (0.5 * (i.rho + j.rho));
+            F4::select(i.material.eq(j.material), q, zero)
+        } else {
+            F4::splat(0.0)
+        };
         PairRates4 {
             acc: grad_w.scale(-f),
-            de_i: f * wi,
-            de_j: f * wj,
+            de_i: f * wi - q,
+            de_j: f * wj + q,
             drho_i: 2.0 * wi * i.rho * i.rho * inv_rho_ij,
             drho_j: 2.0 * wj * j.rho * j.rho * inv_rho_ij,
             vsig,

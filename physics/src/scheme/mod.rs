@@ -120,6 +120,10 @@ pub struct PairSide<const D: usize> {
     pub p_min: f64,
     /// Shock slope `A` of the material (shock impedance `ρ (c + A Δu)`).
     pub shock_slope: f64,
+    /// Specific internal energy.
+    pub e: f64,
+    /// Material index.
+    pub material: u16,
     /// ∇ρ (zero unless the scheme needs gradients).
     pub grad_rho: Vector<D>,
     /// ∇p.
@@ -162,6 +166,10 @@ pub struct PairSide4<const D: usize> {
     pub p_min: F4,
     /// Shock slope.
     pub shock_slope: F4,
+    /// Specific internal energy.
+    pub e: F4,
+    /// Material index (as a float, for lane masks).
+    pub material: F4,
     /// ∇ρ.
     pub grad_rho: V4<D>,
     /// ∇p.
@@ -181,6 +189,8 @@ impl<const D: usize> PairSide4<D> {
             c: F4::splat(s.c),
             p_min: F4::splat(s.p_min),
             shock_slope: F4::splat(s.shock_slope),
+            e: F4::splat(s.e),
+            material: F4::splat(s.material as f64),
             grad_rho: V4::splat(&s.grad_rho),
             grad_p: V4::splat(&s.grad_p),
             grad_v: T4::splat(&s.grad_v),
@@ -196,6 +206,8 @@ impl<const D: usize> PairSide4<D> {
         self.c.0[l] = s.c;
         self.p_min.0[l] = s.p_min;
         self.shock_slope.0[l] = s.shock_slope;
+        self.e.0[l] = s.e;
+        self.material.0[l] = s.material as f64;
         if grads {
             self.grad_rho.set_lane(l, &s.grad_rho);
             self.grad_p.set_lane(l, &s.grad_p);
@@ -213,6 +225,8 @@ impl<const D: usize> PairSide4<D> {
             c: self.c.0[l],
             p_min: self.p_min.0[l],
             shock_slope: self.shock_slope.0[l],
+            e: self.e.0[l],
+            material: self.material.0[l] as u16,
             grad_rho: self.grad_rho.lane(l),
             grad_p: self.grad_p.lane(l),
             grad_v: Matrix::<D>::from_fn(|r, c| self.grad_v.0[r][c].0[l]),
@@ -334,6 +348,8 @@ fn own_side<const D: usize>(p: &Particles<D>, mats: &MaterialTable, i: usize, gr
         c: p.c[i],
         p_min: mats.p_min[p.material[i] as usize],
         shock_slope: mats.shock_slope[p.material[i] as usize],
+        e: p.e[i],
+        material: p.material[i],
         grad_rho,
         grad_p,
         grad_v,
@@ -354,6 +370,8 @@ fn halo_side<const D: usize>(h: &Halo<D>, mats: &MaterialTable, k: usize, grads:
         c: h.c[k],
         p_min: mats.p_min[h.material[k] as usize],
         shock_slope: mats.shock_slope[h.material[k] as usize],
+        e: h.e[k],
+        material: h.material[k],
         grad_rho,
         grad_p,
         grad_v,
@@ -646,6 +664,7 @@ fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
     let (dvdt_s, drhodt_s, dedt_s, vsig_s) = (&mut dvdt[..n], &mut drhodt[..n], &mut dedt[..n], &mut vsig[..n]);
     let (xs, hs, ms, rhos) = (&parts.x[..n], &parts.h[..n], &parts.m[..n], &parts.rho[..n]);
     let (vs, ps, cs, mat) = (&parts.v[..n], &parts.p[..n], &parts.c[..n], &parts.material[..n]);
+    let es = &parts.e[..n];
     let grad = if S::RECONSTRUCTS { parts.grad.as_ref() } else { None };
     let grad = grad.map(|g| (&g.rho[..n], &g.p[..n], &g.v[..n]));
     let kc = if S::CORRECTED { parts.kcorr.as_deref() } else { None };
@@ -664,6 +683,8 @@ fn forces_own_lanes<const D: usize, K: Kernel, S: PairScheme<D>>(
             c: cs[k],
             p_min: mats.p_min[m],
             shock_slope: mats.shock_slope[m],
+            e: es[k],
+            material: mat[k],
             grad_rho,
             grad_p,
             grad_v,
@@ -1142,7 +1163,9 @@ mod tests {
                 v[a] = 0.3 * x[a] + rnd();
             }
             let k = p.len() as u64;
-            p.push(k, 0, x, v, rho * dx.powi(D as i32), rho, 1.0 + rnd());
+            // two materials of one gas: the pair conduction stops at their interface
+            let mat = u16::from(x[D - 1] > 0.7);
+            p.push(k, mat, x, v, rho * dx.powi(D as i32), rho, 1.0 + rnd());
         }
         for i in 0..p.len() {
             p.p[i] = 0.4 * p.rho[i] * p.e[i];
@@ -1157,10 +1180,8 @@ mod tests {
         clear_prepass(&mut p, true, true);
         prepass_own_scalar(&CubicSpline, &mut p, &pairs, true, true);
         finish_prepass(&mut p);
-        let eos = vec![crate::eos::EosModel::IdealGas(
-            crate::eos::IdealGas::new(1.4).expect("gas"),
-        )];
-        (p, pairs, MaterialTable::of(&eos))
+        let gas = crate::eos::EosModel::IdealGas(crate::eos::IdealGas::new(1.4).expect("gas"));
+        (p, pairs, MaterialTable::of(&[gas, gas]))
     }
 
     #[test]
@@ -1268,6 +1289,53 @@ mod tests {
         check(Csph::<Acoustic, 1, true>::new(Acoustic, Limiter::Minmod));
         check(Csph::<Acoustic, 2, false>::new(Acoustic, Limiter::Minmod));
         check(Csph::<Hllc, 2, true>::new(Hllc, Limiter::Minmod));
+        check(Csph::<Acoustic, 2, true>::new(Acoustic, Limiter::Minmod).with_conduction(1.0));
+        check(Csph::<Hllc, 1, false>::new(Hllc, Limiter::Minmod).with_conduction(0.7));
+    }
+
+    #[test]
+    fn the_pair_conduction_heats_the_colder_side_of_an_approaching_pair_only() {
+        use crate::kernel::{CubicSpline, Kernel};
+        use crate::riemann::Acoustic;
+        let side = |v: f64, e: f64, material: u16| PairSide::<1> {
+            v: Vector::<1>::new(v),
+            rho: 1.0,
+            p: 0.4 * e,
+            c: (1.4f64 * 0.4 * e).sqrt(),
+            p_min: 0.0,
+            shock_slope: 1.2,
+            e,
+            material,
+            grad_rho: Vector::zeros(),
+            grad_p: Vector::zeros(),
+            grad_v: Matrix::zeros(),
+        };
+        // i at x = 0, j at x = 0.5: ∇_i W points from j to i... along e = from i to j
+        let (h, r) = (0.5, 0.5);
+        let dx = Vector::<1>::new(-r);
+        let grad_w = dx * (CubicSpline.dw::<1>(r, h) / r);
+        let rates = |s: &Csph<Acoustic, 1, false>, i: &PairSide<1>, j: &PairSide<1>| {
+            s.interact(i, j, &dx, r, 1.0 / r, &grad_w, h)
+        };
+        let plain = Csph::<Acoustic, 1, false>::new(Acoustic, Limiter::Minmod);
+        let hot = plain.with_conduction(1.0);
+        // approaching (u_i > u_j along e), i hotter: heat flows from i to j, energy conserved
+        let (i, j) = (side(1.0, 3.0, 0), side(-1.0, 1.0, 0));
+        let (a, b) = (rates(&plain, &i, &j), rates(&hot, &i, &j));
+        let (qi, qj) = (b.de_i - a.de_i, b.de_j - a.de_j);
+        assert!(qi < 0.0 && qj > 0.0, "{qi} {qj}");
+        assert_eq!(qi, -qj); // equal masses: m_j q_i + m_i q_j = 0
+        let g = grad_w.dot(&(dx * (-1.0 / r)));
+        assert!((qj - 2.0 * 2.0 * g).abs() < 1e-12 * qj.abs()); // α (u_i − u_j)⁺ (e_i − e_j) G·e / ρ̄
+        assert_eq!((a.acc, a.drho_i), (b.acc, b.drho_i)); // momentum and density untouched
+        // receding, or two materials: nothing
+        for (i, j) in [
+            (side(-1.0, 3.0, 0), side(1.0, 1.0, 0)),
+            (side(1.0, 3.0, 0), side(-1.0, 1.0, 1)),
+        ] {
+            let (a, b) = (rates(&plain, &i, &j), rates(&hot, &i, &j));
+            assert_eq!((a.de_i, a.de_j), (b.de_i, b.de_j));
+        }
     }
 
     #[test]

@@ -80,6 +80,7 @@ where
                 rho: col(&p.rho),
                 p: col(&p.p),
                 c: col(&p.c),
+                e: col(&p.e),
                 h: col(&p.h),
                 ..Default::default()
             };
@@ -177,7 +178,8 @@ where
                         };
                         return Err(self.fail(kind));
                     }
-                    (h.x, h.v, h.rho, h.p, h.c, h.h) = (state.x, state.v, state.rho, state.p, state.c, state.h);
+                    (h.x, h.v, h.rho, h.p, h.c, h.e, h.h) =
+                        (state.x, state.v, state.rho, state.p, state.c, state.e, state.h);
                     if !state.s.is_empty() {
                         (h.s, h.failed) = (state.s, state.failed);
                     }
