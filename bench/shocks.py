@@ -36,10 +36,12 @@ def rows_of(out):
         return list(csv.DictReader(fh))
 
 
-def riemann_case(rows, g, L, R, t, x0, win, nleft):
+def riemann_case(rows, g, L, R, t, x0, win, nleft, centre=None):
+    # the L1 window: |x - centre| <= win, centre the diaphragm unless given
+    centre = x0 if centre is None else centre
     ps, us, cl, cr = solve(g, L, R)
     pts = [(float(r["x"]), float(r["rho"])) for r in rows]
-    errs = [abs(rho - sample(g, L, R, ps, us, cl, cr, (x - x0) / t)[0]) for x, rho in pts if abs(x - x0) <= win]
+    errs = [abs(rho - sample(g, L, R, ps, us, cl, cr, (x - x0) / t)[0]) for x, rho in pts if abs(x - centre) <= win]
     q = (g - 1) / (g + 1)
     rr, ur, pr = R
     rs = rr * (ps / pr + q) / (q * ps / pr + 1)
@@ -58,7 +60,8 @@ CASES = {
     "toro3": ("toro3.toml", [0.0025, 0.00125, 0.000625],
               lambda rows, s: riemann_case(rows, 1.4, (1, 0, 1000), (1, 0, 0.01), 0.012, 0.0, 0.4, 1 / s)),
     "leblanc": ("leblanc.toml", [0.01, 0.005, 0.0025],
-                lambda rows, s: riemann_case(rows, 5 / 3, (1, 0, 2 / 30), (1e-3, 0, 2 / 3 * 1e-7), 6.0, 3.0, 4.0, 1 / s)),
+                lambda rows, s: riemann_case(rows, 5 / 3, (1, 0, 2 / 30), (1e-3, 0, 2 / 3 * 1e-7), 6.0, 3.0, 4.0, 1 / s,
+                                             centre=5.0)),
     "wall_shock": ("wall_shock.toml", [0.0025, 0.00125, 0.000625], None),
     "tin_wall": ("tin_wall.toml", [2e-6, 1e-6, 5e-7], None),
     # no exact solution: against a run at 1/2 the finest spacing (REFERENCE)
