@@ -104,40 +104,27 @@ fn with_kernel<const D: usize, K: Kernel, V: ModelVisitor<D>>(
             limiter,
             correction,
             conduction,
-        } => match (riemann, order, correction) {
-            (RiemannChoice::Acoustic, 1, true) => visitor.visit(
-                kernel,
-                Csph::<Acoustic, 1, true>::new(Acoustic, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Acoustic, 2, true) => visitor.visit(
-                kernel,
-                Csph::<Acoustic, 2, true>::new(Acoustic, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Hllc, 1, true) => visitor.visit(
-                kernel,
-                Csph::<Hllc, 1, true>::new(Hllc, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Hllc, 2, true) => visitor.visit(
-                kernel,
-                Csph::<Hllc, 2, true>::new(Hllc, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Acoustic, 1, false) => visitor.visit(
-                kernel,
-                Csph::<Acoustic, 1, false>::new(Acoustic, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Acoustic, 2, false) => visitor.visit(
-                kernel,
-                Csph::<Acoustic, 2, false>::new(Acoustic, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Hllc, 1, false) => visitor.visit(
-                kernel,
-                Csph::<Hllc, 1, false>::new(Hllc, limiter).with_conduction(conduction),
-            ),
-            (RiemannChoice::Hllc, 2, false) => visitor.visit(
-                kernel,
-                Csph::<Hllc, 2, false>::new(Hllc, limiter).with_conduction(conduction),
-            ),
-            _ => return None,
-        },
+        } => {
+            // one monomorphised scheme per (solver, order, correction)
+            macro_rules! csph {
+                ($r:ident, $o:literal, $c:literal) => {
+                    visitor.visit(
+                        kernel,
+                        Csph::<$r, $o, $c>::new($r, limiter).with_conduction(conduction),
+                    )
+                };
+            }
+            match (riemann, order, correction) {
+                (RiemannChoice::Acoustic, 1, true) => csph!(Acoustic, 1, true),
+                (RiemannChoice::Acoustic, 2, true) => csph!(Acoustic, 2, true),
+                (RiemannChoice::Hllc, 1, true) => csph!(Hllc, 1, true),
+                (RiemannChoice::Hllc, 2, true) => csph!(Hllc, 2, true),
+                (RiemannChoice::Acoustic, 1, false) => csph!(Acoustic, 1, false),
+                (RiemannChoice::Acoustic, 2, false) => csph!(Acoustic, 2, false),
+                (RiemannChoice::Hllc, 1, false) => csph!(Hllc, 1, false),
+                (RiemannChoice::Hllc, 2, false) => csph!(Hllc, 2, false),
+                _ => return None,
+            }
+        }
     })
 }

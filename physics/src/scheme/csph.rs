@@ -263,24 +263,23 @@ impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Pai
         let (p_star, u_star, vsig) = self.solve(i, j, &e, ui, uj, r);
         let inv_rho_ij = 1.0 / (i.rho * j.rho);
         let f = 2.0 * p_star * inv_rho_ij;
+        // G·e: the pair gradient along the line of centres
+        let ge = grad_w.dot(&e);
         // work rates per unit |G| along the pair: (v_i − v*)·G and (v* − v_j)·G
         let (wi, wj) = if CORRECTED {
             // v* = u* e + ½(v_i + v_j)_⊥ ; (v_i − v*) = (u_i − u*) e + ½(v_i − v_j)_⊥
             let half_dv = (i.v - j.v) * 0.5;
             let half_dv_perp = half_dv - e * half_dv.dot(&e);
-            let ge = grad_w.dot(&e);
             let gp = grad_w.dot(&half_dv_perp);
             ((ui - u_star) * ge + gp, (u_star - uj) * ge + gp)
         } else {
             // G = g e exactly: only the normal part works
-            let g = grad_w.dot(&e);
-            ((ui - u_star) * g, (u_star - uj) * g)
+            ((ui - u_star) * ge, (u_star - uj) * ge)
         };
         // the pair conduction in compression ([`Self::with_conduction`])
         let q = if self.conduction > 0.0 && i.material == j.material {
-            let g = grad_w.dot(&e).max(0.0);
             let approach = (ui - uj).max(0.0);
-            self.conduction * approach * g * (i.e - j.e) / (0.5 * (i.rho + j.rho))
+            self.conduction * approach * ge.max(0.0) * (i.e - j.e) / (0.5 * (i.rho + j.rho))
         } else {
             0.0
         };
@@ -313,21 +312,19 @@ impl<const D: usize, R: PairRiemann, const ORDER: u8, const CORRECTED: bool> Pai
         let (p_star, u_star, vsig) = self.solve4(i, j, &e, ui, uj, r);
         let inv_rho_ij = 1.0 / (i.rho * j.rho);
         let f = 2.0 * p_star * inv_rho_ij;
+        let ge = grad_w.dot(&e);
         let (wi, wj) = if CORRECTED {
             let half_dv = (i.v - j.v).scale(F4::splat(0.5));
             let half_dv_perp = half_dv - e.scale(half_dv.dot(&e));
-            let ge = grad_w.dot(&e);
             let gp = grad_w.dot(&half_dv_perp);
             ((ui - u_star) * ge + gp, (u_star - uj) * ge + gp)
         } else {
-            let g = grad_w.dot(&e);
-            ((ui - u_star) * g, (u_star - uj) * g)
+            ((ui - u_star) * ge, (u_star - uj) * ge)
         };
         let q = if self.conduction > 0.0 {
             let zero = F4::splat(0.0);
-            let g = grad_w.dot(&e).max(zero);
             let approach = (ui - uj).max(zero);
-            let q = F4::splat(self.conduction) * approach * g * (i.e - j.e) / (0.5 * (i.rho + j.rho));
+            let q = F4::splat(self.conduction) * approach * ge.max(zero) * (i.e - j.e) / (0.5 * (i.rho + j.rho));
             F4::select(i.material.eq(j.material), q, zero)
         } else {
             F4::splat(0.0)
